@@ -1,0 +1,48 @@
+"""The seven module selectors of the paper and a registry by command-line name."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from modularhil.selectors.base import TIE_TOL, ModuleSelector, earliest_min
+from modularhil.selectors.binary_tree import BinaryTreeQuery
+from modularhil.selectors.brute_force import BruteForce
+from modularhil.selectors.confidence import ConfidenceQuery
+from modularhil.selectors.graph_query import GraphQuery
+from modularhil.selectors.mip import MIP
+from modularhil.selectors.never import NeverQuery
+from modularhil.selectors.topo import TopoQuery
+
+SELECTORS: dict[str, type[ModuleSelector]] = {
+    cls.name: cls
+    for cls in (NeverQuery, TopoQuery, ConfidenceQuery, BruteForce, MIP, BinaryTreeQuery, GraphQuery)
+}
+"""Selector classes by their command-line name."""
+
+
+def make_selector(name: str, **params: Any) -> ModuleSelector:
+    """Build a selector by name (``never``, ``topo``, ``confidence``, ``brute-force``,
+    ``mip``, ``binary-tree``, ``graph``); ``params`` go to its constructor."""
+    try:
+        cls = SELECTORS[name]
+    except KeyError:
+        raise ValueError(
+            f"unknown selector {name!r} (choose from {', '.join(SELECTORS)})"
+        ) from None
+    return cls(**params)
+
+
+__all__ = [
+    "MIP",
+    "SELECTORS",
+    "TIE_TOL",
+    "BinaryTreeQuery",
+    "BruteForce",
+    "ConfidenceQuery",
+    "GraphQuery",
+    "ModuleSelector",
+    "NeverQuery",
+    "TopoQuery",
+    "earliest_min",
+    "make_selector",
+]

@@ -1,0 +1,40 @@
+"""BinaryTreeQuery: shortest path in the paper's query/autonomous binary tree.
+
+The tree has one level per module in topological order; a left (query) edge costs
+q_i and a right (autonomous) edge costs (1 - c_i) times the product of the earlier
+autonomous confidences on the path, so the autonomous edges of a path telescope to
+1 - prod(c). With exactly one query per root-to-leaf path, the path that queries
+module i costs q_i + 1 - prod_{j != i} c_j. The tree is rebuilt from the current
+confidences at every call (the reference code cached it: DESIGN.md §4), which is
+why this closed form is evaluated afresh each time.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from modularhil.selectors.base import FloatArray, ModuleSelector, earliest_min, masked
+from modularhil.selectors.closed_forms import product_excluding_each
+from modularhil.view import SelectionView
+
+
+def binary_tree_path_costs(view: SelectionView) -> FloatArray:
+    """Cost of the root-to-leaf path that queries module i, for every i."""
+    _, without = product_excluding_each(view.confidence, np.ones(len(view), dtype=bool))
+    out: FloatArray = view.cost + (1.0 - without)
+    return out
+
+
+class BinaryTreeQuery(ModuleSelector):
+    """The module queried on the cheapest root-to-leaf path of the binary tree."""
+
+    name = "binary-tree"
+
+    def select(self, view: SelectionView) -> int | None:
+        cand = view.candidates
+        if not cand.any():
+            return None
+        return earliest_min(binary_tree_path_costs(view), cand)
+
+    def objective(self, view: SelectionView) -> FloatArray:
+        return masked(binary_tree_path_costs(view), view.candidates)

@@ -1,0 +1,56 @@
+"""GraphQuery: shortest path in the paper's success/failure layered graph.
+
+Layer j of the graph (modules in topological order) offers two edges: autonomous,
+costing the uncertainty 1 - c_j, and query, costing eps * q_j; query edges exist for
+every module, answered ones included (with c_expert < 1 re-asking can pay off).
+As in the paper's figures (DESIGN.md §3), one query is forced: there is one graph
+copy per module i not yet asked, without i's autonomous edge, and the cheapest copy
+wins. Its cost is eps*q_i + sum_{j != i} min(1 - c_j, eps*q_j), so the copies differ
+only by max(0, eps*q_i - (1 - c_i)). The selector returns the first query edge on
+the winning shortest path: the earliest among i and every module whose query edge
+is strictly cheaper than its autonomous edge.
+
+``forced=False`` gives the paper's text form: the first module with
+1 - c_i > eps * q_i, or None.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from modularhil.selectors.base import TIE_TOL, FloatArray, ModuleSelector, earliest_min, masked
+from modularhil.view import SelectionView
+
+
+class GraphQuery(ModuleSelector):
+    """The first query on the shortest path of the layered success/failure graph."""
+
+    name = "graph"
+
+    def __init__(self, eps: float = 1.0, forced: bool = True) -> None:
+        if not eps > 0 or not np.isfinite(eps):
+            raise ValueError(f"GraphQuery: eps must be a positive number, got {eps!r}")
+        self.eps = float(eps)
+        self.forced = bool(forced)
+
+    def select(self, view: SelectionView) -> int | None:
+        auto = 1.0 - view.confidence
+        query = self.eps * view.cost
+        cheaper = query < auto - TIE_TOL
+        if not self.forced:
+            idx = np.flatnonzero(cheaper)
+            return int(idx[0]) if idx.size else None
+        forced = earliest_min(np.maximum(query - auto, 0.0), view.candidates)
+        if forced is None:
+            return None
+        earlier = np.flatnonzero(cheaper[:forced])
+        return int(earlier[0]) if earlier.size else forced
+
+    def objective(self, view: SelectionView) -> FloatArray:
+        """Shortest-path cost of each forced copy (``forced=False``: per-layer savings)."""
+        auto = 1.0 - view.confidence
+        query = self.eps * view.cost
+        if not self.forced:
+            return auto - query
+        base = float(np.minimum(auto, query).sum())
+        return masked(base + np.maximum(query - auto, 0.0), view.candidates)
