@@ -20,7 +20,7 @@ import math
 from collections import deque
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import StrEnum
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -34,7 +34,7 @@ class GraphError(ValueError):
     """A module graph (or its file) is invalid; the message names the culprit."""
 
 
-class Gate(str, Enum):
+class Gate(StrEnum):
     """How a module combines its parents: AND (all must be right) or OR (one suffices)."""
 
     AND = "AND"
@@ -194,8 +194,8 @@ class ModuleGraph:
         )
         children: list[list[int]] = [[] for _ in order]
         for i, ps in enumerate(parents_idx):
-            for p in ps:
-                children[p].append(i)
+            for pi in ps:
+                children[pi].append(i)
         leaves = [order[i] for i, ch in enumerate(children) if not ch]
         if len(leaves) != 1:
             raise GraphError(
@@ -234,9 +234,7 @@ class ModuleGraph:
         try:
             return self._index[name]
         except KeyError:
-            raise KeyError(
-                f"no module {name!r} (modules: {', '.join(self.order)})"
-            ) from None
+            raise KeyError(f"no module {name!r} (modules: {', '.join(self.order)})") from None
 
     @property
     def action(self) -> str:
@@ -421,7 +419,7 @@ def _describe_cycle(stuck: Sequence[Module]) -> str:
     while True:
         nxt = next(p for p in by_name[cur].parents if p in by_name)
         if nxt in seen:
-            cyc = path[seen[nxt] :] + [nxt]
+            cyc = [*path[seen[nxt] :], nxt]
             cyc.reverse()  # parent -> child direction
             return f"module {nxt!r}: cycle {' -> '.join(cyc)}"
         seen[nxt] = len(path)
@@ -442,7 +440,7 @@ def chain(
     confs = [confidence] * n if isinstance(confidence, int | float) else list(confidence)
     costs: list[QueryCost]
     if isinstance(query_cost, int | float) or callable(query_cost):
-        costs = [query_cost] * n  # type: ignore[list-item]
+        costs = [query_cost] * n
     else:
         costs = list(query_cost)
     if len(confs) != n or len(costs) != n:
@@ -458,4 +456,3 @@ def chain(
         for i, nm in enumerate(names)
     )
     return ModuleGraph(mods, expert_confidence=expert_confidence, name=name)
-

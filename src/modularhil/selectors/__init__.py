@@ -15,7 +15,15 @@ from modularhil.selectors.topo import TopoQuery
 
 SELECTORS: dict[str, type[ModuleSelector]] = {
     cls.name: cls
-    for cls in (NeverQuery, TopoQuery, ConfidenceQuery, BruteForce, MIP, BinaryTreeQuery, GraphQuery)
+    for cls in (
+        NeverQuery,
+        TopoQuery,
+        ConfidenceQuery,
+        BruteForce,
+        MIP,
+        BinaryTreeQuery,
+        GraphQuery,
+    )
 }
 """Selector classes by their command-line name."""
 

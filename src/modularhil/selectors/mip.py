@@ -24,9 +24,7 @@ def _scip() -> Any:
     try:
         import pyscipopt
     except ImportError as e:  # pragma: no cover - pyscipopt is a core dependency
-        raise ImportError(
-            "the MIP selector needs pyscipopt: pip install pyscipopt"
-        ) from e
+        raise ImportError("the MIP selector needs pyscipopt: pip install pyscipopt") from e
     return pyscipopt
 
 

@@ -1,0 +1,302 @@
+"""The ``modularhil`` command line."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from modularhil.events import (
+    EpisodeRecord,
+    ExecutionEvent,
+    ForwardPass,
+    JsonlEventWriter,
+    QueryEvent,
+)
+from modularhil.graph import GraphError, ModuleGraph
+from modularhil.graphfile import graph_from_text, load_graph
+from modularhil.objectives import (
+    product_of_confidences,
+    redundancy_dependent,
+    reward_estimate,
+    sum_of_uncertainties,
+)
+from modularhil.querying import ALGORITHMS, make_algorithm
+from modularhil.recovery import RecoveryLoop
+from modularhil.selectors import SELECTORS, GraphQuery, ModuleSelector, make_selector
+from modularhil.sim.logic_world import LogicWorld
+from modularhil.view import SelectionView
+
+app = typer.Typer(
+    help="Human-in-the-loop failure recovery for modular robot policies.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+)
+out = Console()
+err = Console(stderr=True)
+
+
+def _fail(message: str) -> typer.Exit:
+    err.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+    return typer.Exit(code=1)
+
+
+def _load(path: Path) -> ModuleGraph:
+    try:
+        return load_graph(path)
+    except GraphError as e:
+        raise _fail(str(e)) from None
+
+
+def _selector(name: str, eps: float) -> ModuleSelector:
+    if name not in SELECTORS:
+        raise _fail(f"unknown selector {name!r} (choose from {', '.join(SELECTORS)})")
+    try:
+        return GraphQuery(eps=eps) if name == "graph" else make_selector(name)
+    except ValueError as e:
+        raise _fail(str(e)) from None
+
+
+def _num(x: float) -> float | None:
+    return None if not math.isfinite(x) else float(x)
+
+
+@app.command()
+def validate(
+    graph_file: Annotated[Path, typer.Argument(help="Module-graph file (.json, .yaml, .yml).")],
+) -> None:
+    """Check a module-graph file; print its topological order or one error line."""
+    g = _load(graph_file)
+    out.print(
+        f"ok: {len(g)} modules, action {g.action!r}, expert confidence {g.expert_confidence:g}\n"
+        f"topological order: {' -> '.join(g.order)}",
+        highlight=False,
+    )
+
+
+@app.command()
+def select(
+    graph_file: Annotated[Path, typer.Argument(help="Module-graph file (.json, .yaml, .yml).")],
+    selector: Annotated[
+        str,
+        typer.Option(help=f"Module selector: {', '.join(SELECTORS)}."),
+    ] = "graph",
+    queried: Annotated[
+        str,
+        typer.Option(help="Comma-separated modules already answered (confidence -> expert)."),
+    ] = "",
+    eps: Annotated[float, typer.Option(help="GraphQuery's query-edge scale epsilon.")] = 1.0,
+    t: Annotated[int, typer.Option(help="Timestep at which query costs are evaluated.")] = 0,
+    as_json: Annotated[bool, typer.Option("--json", help="Print a JSON object.")] = False,
+) -> None:
+    """Which module would be asked now, and the objective values behind the choice."""
+    g = _load(graph_file)
+    sel = _selector(selector, eps)
+    names = [n.strip() for n in queried.split(",") if n.strip()]
+    for n in names:
+        if n not in g:
+            raise _fail(f"--queried: no module {n!r} (modules: {', '.join(g.order)})")
+    view = SelectionView.from_graph(g, asked=names, t=t)
+    chosen = sel.select_name(view)
+    objective = sel.objective(view)
+    proxies = {
+        "product_of_confidences": product_of_confidences(view.confidence),
+        "sum_of_uncertainties": sum_of_uncertainties(view.confidence),
+        "redundancy_dependent": redundancy_dependent(view.confidence, view.is_and),
+        "reward_estimate": reward_estimate(view.confidence, view.is_and),
+    }
+    rows = [
+        {
+            "name": n,
+            "gate": "AND" if view.is_and[i] else "OR",
+            "confidence": float(view.confidence[i]),
+            "query_cost": _num(float(view.cost[i])),
+            "queried": bool(view.asked[i]),
+            "objective": None if objective is None else _num(float(objective[i])),
+        }
+        for i, n in enumerate(view.names)
+    ]
+    if as_json:
+        payload = {
+            "selector": selector,
+            "selected": chosen,
+            "queried": names,
+            "modules": rows,
+            "proxies": proxies,
+        }
+        typer.echo(json.dumps(payload, indent=2))
+        return
+    table = Table(title=f"{selector} on {g.name or graph_file.name}")
+    for col in ("module", "gate", "confidence", "query cost", "queried", "objective", ""):
+        table.add_column(col, justify="left" if col in ("module", "") else "right")
+    for r in rows:
+        obj = "" if r["objective"] is None else f"{r['objective']:.4f}"
+        table.add_row(
+            str(r["name"]),
+            str(r["gate"]),
+            f"{r['confidence']:.3f}",
+            "inf" if r["query_cost"] is None else f"{r['query_cost']:.3f}",
+            "yes" if r["queried"] else "",
+            obj,
+            "<- ask" if r["name"] == chosen else "",
+        )
+    out.print(table)
+    out.print(
+        f"selected: [bold]{chosen if chosen is not None else 'none (act autonomously)'}[/]   "
+        + "   ".join(f"{k}={v:.4f}" for k, v in proxies.items()),
+        highlight=False,
+    )
+
+
+def _default_graph() -> ModuleGraph:
+    text = resources.files("modularhil").joinpath("data/bite_acquisition.json").read_text()
+    return graph_from_text(text, "json", "bite_acquisition.json")
+
+
+def _episode(
+    g: ModuleGraph,
+    sel: ModuleSelector,
+    algorithm: str,
+    tau: float,
+    lam: float,
+    seed: int,
+    on_event: Any = None,
+) -> tuple[EpisodeRecord, LogicWorld]:
+    world = LogicWorld.sample(g, np.random.default_rng(seed))
+    loop = RecoveryLoop(
+        g, world.policies(), sel, make_algorithm(algorithm, tau=tau, lam=lam), on_event=on_event
+    )
+    return loop.run(True, world, world, seed=seed, faulty=world.faulty), world
+
+
+@app.command()
+def demo(
+    graph_file: Annotated[
+        Path | None,
+        typer.Option("--graph", help="Module-graph file (default: the bite-acquisition chain)."),
+    ] = None,
+    selector: Annotated[
+        str, typer.Option(help=f"Module selector: {', '.join(SELECTORS)}.")
+    ] = "graph",
+    algorithm: Annotated[
+        str, typer.Option(help=f"Querying algorithm: {', '.join(ALGORITHMS)}.")
+    ] = "quc-wa",
+    tau: Annotated[float, typer.Option(help="Query-until-Confident threshold.")] = 0.5,
+    lam: Annotated[float, typer.Option("--lambda", help="Workload-aware scale lambda.")] = 1.0,
+    eps: Annotated[float, typer.Option(help="GraphQuery's epsilon.")] = 1.0,
+    seed: Annotated[int, typer.Option(help="Seed of the episode (and of the comparison).")] = 0,
+    trials: Annotated[
+        int, typer.Option(help="Episodes per selector in the comparison table (0: skip).")
+    ] = 100,
+    events: Annotated[
+        Path | None, typer.Option(help="Also write the episode's events to this JSON Lines file.")
+    ] = None,
+) -> None:
+    """Run the recovery loop on a Boolean logic-gate world and show what it did.
+
+    Module correctness is drawn from the confidences, the simulated person answers
+    each query with the module's correct output, and an execution succeeds when
+    the action is True. Then every selector is compared on ``--trials`` episodes.
+    """
+    g = _load(graph_file) if graph_file is not None else _default_graph()
+    if algorithm not in ALGORITHMS:
+        raise _fail(f"unknown algorithm {algorithm!r} (choose from {', '.join(ALGORITHMS)})")
+    if trials < 0:
+        raise _fail("--trials must be >= 0")
+    sel = _selector(selector, eps)
+    try:
+        make_algorithm(algorithm, tau=tau, lam=lam)
+    except ValueError as e:
+        raise _fail(str(e)) from None
+    writer = JsonlEventWriter(events) if events is not None else None
+    try:
+        record, world = _episode(g, sel, algorithm, tau, lam, seed, writer)
+    finally:
+        if writer is not None:
+            writer.close()
+    out.print(
+        f"[bold]{g.name or 'graph'}[/]: {len(g)} modules, faulty this episode: "
+        f"{', '.join(world.faulty) or 'none'}; {selector} + {algorithm}, "
+        f"horizon {2 * (len(g) + 1)}",
+        highlight=False,
+    )
+    table = Table(title=f"episode (seed {seed})")
+    for col in ("t", "event", "details"):
+        table.add_column(col)
+    for ev in record:
+        if isinstance(ev, ForwardPass):
+            detail = ", ".join(
+                f"{n}={ev.outputs[n]} (c={ev.confidences[n]:.2f})" for n in ev.recomputed
+            )
+            table.add_row(str(ev.t), "forward pass", detail)
+        elif isinstance(ev, QueryEvent):
+            detail = f"ask {ev.module} (cost {ev.cost:.2f}): {ev.previous_output} -> {ev.answer}"
+            if ev.invalidated:
+                detail += f"; invalidated {', '.join(ev.invalidated)}"
+            table.add_row(str(ev.t), "query", detail)
+        elif isinstance(ev, ExecutionEvent):
+            table.add_row(
+                str(ev.t),
+                "execute",
+                f"action={ev.action}: {'success' if ev.success else 'failure'}",
+            )
+    out.print(table)
+    metrics = record.metrics()
+    out.print(
+        "metrics: " + ", ".join(f"{k}={v:.6g}" for k, v in metrics.items()),
+        highlight=False,
+    )
+    if events is not None:
+        out.print(f"events written to {events}", highlight=False)
+    if trials == 0:
+        return
+    comp = Table(
+        title=f"every selector with {algorithm}, {trials} episodes "
+        f"(seeds {seed}..{seed + trials - 1})"
+    )
+    for col in (
+        "selector",
+        "task cost (mean)",
+        "query cost",
+        "failed attempts",
+        "timesteps",
+        "compute ms",
+    ):
+        comp.add_column(col, justify="left" if col == "selector" else "right")
+    with out.status("comparing selectors..."):
+        for name in SELECTORS:
+            s = _selector(name, eps)
+            ms = [_episode(g, s, algorithm, tau, lam, seed + k)[0].metrics() for k in range(trials)]
+            per = {k: np.array([x[k] for x in ms]) for k in ms[0]}
+            comp.add_row(
+                name,
+                f"{per['task_cost'].mean():.2f}",
+                f"{np.median(per['query_cost']):.2f}",
+                f"{np.median(per['failed_attempts']):.0f}",
+                f"{np.median(per['total_timesteps']):.0f}",
+                f"{1e3 * np.median(per['computation_time_s']):.3f}",
+            )
+    out.print(comp)
+    out.print("(medians except task cost; compute = selector + querying-algorithm time)")
+
+
+def main() -> None:
+    """Entry point of the ``modularhil`` script."""
+    try:
+        app()
+    except KeyboardInterrupt:  # pragma: no cover
+        err.print("interrupted")
+        sys.exit(130)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

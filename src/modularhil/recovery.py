@@ -1,0 +1,324 @@
+"""The recovery loop for real systems: forward pass, select, ask or act, repeat.
+
+Bind a callable to each module of a :class:`~modularhil.graph.ModuleGraph` (its
+policy pi: parents' outputs -> (output, confidence)), give a :class:`Human` who
+answers queries and an :class:`Executor` that runs the action, pick a module
+selector and a querying algorithm, and :meth:`RecoveryLoop.run` plays one episode:
+
+1. a forward pass runs every module in topological order;
+2. each round, the selector names a module and the querying algorithm decides
+   whether to ask about it; an answer replaces the module's output (confidence
+   becomes its expert confidence), invalidates answers downstream and re-runs the
+   modules downstream;
+3. when the algorithm stops querying, the action module's output is executed;
+4. the episode ends at a successful execution, at the horizon T (each query and
+   each execution takes one timestep), or at ``max_executions``.
+
+Every step is an :class:`~modularhil.events.Event`, handed to ``on_event`` as it
+happens (e.g. a :class:`~modularhil.events.JsonlEventWriter`) and returned in an
+:class:`~modularhil.events.EpisodeRecord`. The loop itself draws no random numbers:
+all randomness lives in the policies, the human and the executor.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from modularhil.answers import AnswerCache
+from modularhil.events import (
+    EpisodeEnd,
+    EpisodeRecord,
+    EpisodeStart,
+    Event,
+    ExecutionEvent,
+    ForwardPass,
+    QueryEvent,
+    jsonable,
+)
+from modularhil.graph import STATE, GraphError, ModuleGraph, PastQuery
+from modularhil.querying import QueryingAlgorithm, RoundState
+from modularhil.selectors.base import ModuleSelector
+from modularhil.view import SelectionView
+
+
+@dataclass(frozen=True, slots=True)
+class ModuleOutput:
+    """What a module's policy returns: its output and its confidence in [0, 1]."""
+
+    value: Any
+    confidence: float
+
+
+ModulePolicy = Callable[[Mapping[str, Any]], "ModuleOutput | tuple[Any, float]"]
+"""A module's policy pi: its parents' outputs by name (``state`` included) -> output."""
+
+
+@dataclass(frozen=True, slots=True)
+class Query:
+    """What the person is asked: about ``module``, given its current inputs."""
+
+    module: str
+    t: int
+    cost: float
+    inputs: Mapping[str, Any]
+    output: Any
+    confidence: float
+
+
+@runtime_checkable
+class Human(Protocol):
+    """Answers a query with the module's corrected output for its current inputs."""
+
+    def answer(self, query: Query) -> Any: ...
+
+
+@runtime_checkable
+class Executor(Protocol):
+    """Executes the action and reports whether the task succeeded."""
+
+    def execute(self, action: Any) -> bool: ...
+
+
+class RecoveryLoop:
+    """One selector + one querying algorithm driving recovery on a module graph.
+
+    ``horizon`` defaults to T = 2N with N counting the state (as in the paper's
+    synthetic study). ``max_executions`` optionally caps attempts (the feeding
+    protocol allows 3 per item).
+    """
+
+    def __init__(
+        self,
+        graph: ModuleGraph,
+        policies: Mapping[str, ModulePolicy],
+        selector: ModuleSelector,
+        algorithm: QueryingAlgorithm,
+        horizon: int | None = None,
+        max_executions: int | None = None,
+        on_event: Callable[[Event], None] | None = None,
+    ) -> None:
+        missing = [n for n in graph.order if n not in policies]
+        if missing:
+            raise GraphError(f"module {missing[0]!r}: no policy bound to it")
+        extra = sorted(set(policies) - set(graph.order))
+        if extra:
+            raise GraphError(
+                f"module {extra[0]!r}: a policy is bound but the graph has no such module"
+            )
+        if horizon is None:
+            horizon = 2 * (len(graph) + 1)
+        if horizon < 1:
+            raise ValueError(f"horizon must be >= 1, got {horizon}")
+        if max_executions is not None and max_executions < 1:
+            raise ValueError(f"max_executions must be >= 1, got {max_executions}")
+        self.graph = graph
+        self.policies = dict(policies)
+        self.selector = selector
+        self.algorithm = algorithm
+        self.horizon = int(horizon)
+        self.max_executions = max_executions
+        self.on_event = on_event
+
+    def run(self, state: Any, human: Human, executor: Executor, **meta: Any) -> EpisodeRecord:
+        """Play one episode from ``state``; ``meta`` is stored in the start event."""
+        return _Episode(self, state, human, executor).play(meta)
+
+
+class _Episode:
+    """The mutable state of one episode (kept out of RecoveryLoop so it is reusable)."""
+
+    def __init__(self, loop: RecoveryLoop, state: Any, human: Human, executor: Executor):
+        self.loop = loop
+        self.g = loop.graph
+        self.state = state
+        self.human = human
+        self.executor = executor
+        self.record = EpisodeRecord()
+        self.cache = AnswerCache(self.g)
+        n = len(self.g.order)
+        self.outputs: list[Any] = [None] * n
+        self.conf = np.zeros(n)
+        self.expert = self.g.expert_confidences
+        self.history: list[PastQuery] = []
+        self.t = 0
+
+    # -- events --------------------------------------------------------------
+    def emit(self, event: Event) -> None:
+        self.record.events.append(event)
+        if self.loop.on_event is not None:
+            self.loop.on_event(event)
+
+    # -- modules ---------------------------------------------------------------
+    def inputs_of(self, i: int) -> dict[str, Any]:
+        mod = self.g.modules_in_order[i]
+        return {
+            p: (self.state if p == STATE else self.outputs[self.g.index(p)]) for p in mod.parents
+        }
+
+    def run_modules(self, indices: list[int]) -> None:
+        tic = time.perf_counter()
+        for i in indices:
+            name = self.g.order[i]
+            answer = self.cache.get(name)
+            if answer is not None:
+                self.outputs[i], self.conf[i] = answer.value, self.expert[i]
+                continue
+            result = self.loop.policies[name](self.inputs_of(i))
+            value, c = (
+                (result.value, result.confidence) if isinstance(result, ModuleOutput) else result
+            )
+            c = float(c)
+            if not 0.0 <= c <= 1.0:
+                raise ValueError(
+                    f"module {name!r}: policy returned confidence {c!r}, not in [0, 1]"
+                )
+            self.outputs[i], self.conf[i] = jsonable(value), c
+        names = [self.g.order[i] for i in indices]
+        self.emit(
+            ForwardPass(
+                t=self.t,
+                at=time.time(),
+                outputs={n: self.outputs[self.g.index(n)] for n in names},
+                confidences={n: float(self.conf[self.g.index(n)]) for n in names},
+                recomputed=names,
+                duration_s=time.perf_counter() - tic,
+            )
+        )
+
+    def view(self) -> SelectionView:
+        return SelectionView(
+            names=self.g.order,
+            confidence=self.conf.copy(),
+            cost=self.g.costs(self.t, self.history),
+            is_and=self.g.is_and,
+            asked=self.cache.asked,
+            expert_confidence=self.expert,
+            t=self.t,
+        )
+
+    # -- the loop --------------------------------------------------------------
+    def play(self, meta: dict[str, Any]) -> EpisodeRecord:
+        loop = self.loop
+        self.emit(
+            EpisodeStart(
+                t=0,
+                at=time.time(),
+                graph=self.g.name,
+                modules=list(self.g.order),
+                selector=repr(loop.selector),
+                algorithm=repr(loop.algorithm),
+                horizon=loop.horizon,
+                max_executions=loop.max_executions,
+                meta=jsonable(meta),
+            )
+        )
+        self.run_modules(list(range(len(self.g.order))))
+        executions = failed = queries = 0
+        query_cost = compute_total = 0.0
+        success = False
+        reason = "horizon"
+        while self.t < loop.horizon:
+            if loop.max_executions is not None and executions >= loop.max_executions:
+                reason = "max_executions"
+                break
+            round_queries = 0
+            compute = 0.0
+            while self.t < loop.horizon:
+                tic = time.perf_counter()
+                v = self.view()
+                rs = RoundState(executions, round_queries)
+                m = loop.selector.select(v)
+                go = m is not None and loop.algorithm.ask(rs, v, m)
+                compute += time.perf_counter() - tic
+                if not go or m is None:
+                    break
+                cost = float(v.cost[m])
+                self.ask(m, cost, compute)
+                compute_total += compute
+                compute = 0.0
+                queries += 1
+                query_cost += cost
+                round_queries += 1
+                tic = time.perf_counter()
+                stop = loop.algorithm.stop_after_query(
+                    RoundState(executions, round_queries), self.view()
+                )
+                compute += time.perf_counter() - tic
+                if stop:
+                    break
+            if self.t >= loop.horizon:
+                compute_total += compute
+                break
+            action = self.outputs[self.g.index(self.g.action)]
+            tic = time.perf_counter()
+            ok = bool(self.executor.execute(action))
+            duration = time.perf_counter() - tic
+            self.emit(
+                ExecutionEvent(
+                    t=self.t,
+                    at=time.time(),
+                    action=action,
+                    success=ok,
+                    compute_time_s=compute,
+                    duration_s=duration,
+                )
+            )
+            compute_total += compute
+            self.t += 1
+            executions += 1
+            if ok:
+                success = True
+                reason = "success"
+                break
+            failed += 1
+        self.emit(
+            EpisodeEnd(
+                t=self.t,
+                at=time.time(),
+                success=success,
+                reason=reason,
+                queries=queries,
+                executions=executions,
+                failed_attempts=failed,
+                query_cost=query_cost,
+                computation_time_s=compute_total,
+            )
+        )
+        return self.record
+
+    def ask(self, m: int, cost: float, compute: float) -> None:
+        name = self.g.order[m]
+        query = Query(
+            module=name,
+            t=self.t,
+            cost=cost,
+            inputs=self.inputs_of(m),
+            output=self.outputs[m],
+            confidence=float(self.conf[m]),
+        )
+        tic = time.perf_counter()
+        answer = jsonable(self.human.answer(query))
+        response = time.perf_counter() - tic
+        invalidated = self.cache.record(name, answer, self.t)
+        self.emit(
+            QueryEvent(
+                t=self.t,
+                at=time.time(),
+                module=name,
+                cost=cost,
+                answer=answer,
+                previous_output=query.output,
+                previous_confidence=query.confidence,
+                invalidated=invalidated,
+                compute_time_s=compute,
+                response_time_s=response,
+            )
+        )
+        self.history.append(PastQuery(name, self.t, cost))
+        self.t += 1
+        self.run_modules([m, *sorted(self.g.descendant_indices(m))])

@@ -1,0 +1,395 @@
+"""The fast selectors return exactly what the slow reference implementations return.
+
+The references (``reference_selectors.py``) follow DESIGN.md §3 literally: plain loops
+for the proxy objectives, explicit networkx graphs for BinaryTreeQuery and GraphQuery.
+Random views come from two independent generators: Hypothesis strategies (which
+shrink a failure to a small input) and a seeded numpy loop (an explicit case count).
+Both mix continuous and discrete confidences and costs (the discrete sets create
+exact ties and zeros), AND / OR / mixed gates, and every kind of asked mask.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from reference_selectors import (
+    REFERENCES,
+    ref_binary_tree,
+    ref_binary_tree_leaf_costs,
+    ref_brute_force,
+    ref_brute_force_scores,
+    ref_confidence,
+    ref_graph_query,
+    ref_graph_query_copy_costs,
+    ref_never,
+    ref_p3,
+    ref_topo,
+)
+
+from modularhil.objectives import redundancy_dependent
+from modularhil.selectors import (
+    MIP,
+    BinaryTreeQuery,
+    BruteForce,
+    ConfidenceQuery,
+    GraphQuery,
+    NeverQuery,
+    TopoQuery,
+    make_selector,
+)
+from modularhil.view import SelectionView
+
+MAX_N = 12
+DISCRETE_CONFIDENCES = (0.0, 0.1, 0.3, 0.5, 0.7, 0.9, 1.0)
+DISCRETE_COSTS = (0.0, 0.08, 0.16, 0.32, 0.5, 0.64, 1.0)
+EPSILONS = (1.0, 0.5, 2.0, 9.0)
+OBJECTIVE_TOL = 1e-9
+
+# Selectors compared with their reference at default parameters (graph: see below).
+DEFAULT_PAIRS = ("never", "topo", "confidence", "brute-force", "binary-tree")
+
+
+# --------------------------------------------------------------------------------------
+# Random views: Hypothesis
+# --------------------------------------------------------------------------------------
+
+
+def _values(draw: Any, n: int, low: float, high: float, discrete: tuple[float, ...]) -> list[float]:
+    """n values: all continuous, all from the discrete set, or a mix per element."""
+    continuous = st.floats(low, high, allow_nan=False, allow_infinity=False)
+    from_set = st.sampled_from(discrete)
+    kind = draw(st.sampled_from(("continuous", "discrete", "mixed")))
+    element = {"continuous": continuous, "discrete": from_set}.get(kind, continuous | from_set)
+    return draw(st.lists(element, min_size=n, max_size=n))
+
+
+def _mask(draw: Any, n: int) -> list[bool]:
+    """All True, all False, or a random mask."""
+    kind = draw(st.sampled_from(("all", "none", "random")))
+    if kind == "all":
+        return [True] * n
+    if kind == "none":
+        return [False] * n
+    return draw(st.lists(st.booleans(), min_size=n, max_size=n))
+
+
+@st.composite
+def views(draw: Any, max_n: int = MAX_N) -> SelectionView:
+    n = draw(st.integers(1, max_n))
+    confidence = _values(draw, n, 0.0, 1.0, DISCRETE_CONFIDENCES)
+    cost = _values(draw, n, 0.0, 2.0, DISCRETE_COSTS)
+    is_and = _mask(draw, n)
+    asked = _mask(draw, n)
+    expert_kind = draw(st.sampled_from(("one", "scalar", "per-module")))
+    expert: float | list[float]
+    if expert_kind == "one":
+        expert = 1.0
+    elif expert_kind == "scalar":
+        expert = draw(st.floats(0.3, 1.0))
+    else:
+        expert = draw(st.lists(st.floats(0.3, 1.0) | st.just(1.0), min_size=n, max_size=n))
+    return SelectionView.create(confidence, cost, is_and, asked, expert)
+
+
+# --------------------------------------------------------------------------------------
+# Random views: seeded numpy
+# --------------------------------------------------------------------------------------
+
+
+def _np_values(
+    rng: np.random.Generator, n: int, low: float, high: float, discrete: tuple[float, ...]
+) -> np.ndarray[Any, Any]:
+    continuous = rng.uniform(low, high, n)
+    from_set = rng.choice(np.array(discrete), n)
+    kind = rng.integers(3)
+    if kind == 0:
+        return continuous
+    if kind == 1:
+        return from_set
+    return np.where(rng.random(n) < 0.5, continuous, from_set)
+
+
+def _np_mask(rng: np.random.Generator, n: int) -> np.ndarray[Any, Any]:
+    kind = rng.integers(3)
+    if kind == 0:
+        return np.ones(n, dtype=bool)
+    if kind == 1:
+        return np.zeros(n, dtype=bool)
+    return rng.random(n) < rng.random()
+
+
+def random_view(rng: np.random.Generator, max_n: int = MAX_N) -> SelectionView:
+    n = int(rng.integers(1, max_n + 1))
+    confidence = _np_values(rng, n, 0.0, 1.0, DISCRETE_CONFIDENCES)
+    cost = _np_values(rng, n, 0.0, 2.0, DISCRETE_COSTS)
+    is_and = _np_mask(rng, n)
+    asked = _np_mask(rng, n)
+    kind = rng.integers(3)
+    expert: float | np.ndarray[Any, Any]
+    if kind == 0:
+        expert = 1.0
+    elif kind == 1:
+        expert = float(rng.uniform(0.3, 1.0))
+    else:
+        expert = np.where(rng.random(n) < 0.3, 1.0, rng.uniform(0.3, 1.0, n))
+    return SelectionView.create(confidence, cost, is_and, asked, expert)
+
+
+def describe(view: SelectionView) -> str:
+    """The view as a call to SelectionView.create, for failure messages."""
+    return (
+        "SelectionView.create("
+        f"{view.confidence.tolist()!r}, {view.cost.tolist()!r}, {view.is_and.tolist()!r}, "
+        f"{view.asked.tolist()!r}, {view.expert_confidence.tolist()!r})"
+    )
+
+
+# --------------------------------------------------------------------------------------
+# Comparison helpers
+# --------------------------------------------------------------------------------------
+
+
+def check_same(fast: Any, reference: Callable[[SelectionView], int | None], view: SelectionView) -> None:
+    got, want = fast.select(view), reference(view)
+    assert got == want, f"{fast!r} returned {got}, reference {want} on {describe(view)}"
+
+
+def check_objective(fast_values: Any, reference_values: dict[int, float], view: SelectionView) -> None:
+    """The fast objective equals the reference's per-candidate values (NaN elsewhere)."""
+    for i in range(len(view)):
+        if i in reference_values:
+            assert math.isclose(
+                float(fast_values[i]), reference_values[i], rel_tol=0.0, abs_tol=OBJECTIVE_TOL
+            ), f"objective[{i}] = {fast_values[i]} vs {reference_values[i]} on {describe(view)}"
+        else:
+            assert math.isnan(float(fast_values[i]))
+
+
+def check_graph(view: SelectionView, eps: float, forced: bool) -> None:
+    fast = GraphQuery(eps=eps, forced=forced)
+    got = fast.select(view)
+    want = ref_graph_query(view, eps=eps, forced=forced)
+    assert got == want, f"{fast!r} returned {got}, reference {want} on {describe(view)}"
+    if forced:
+        check_objective(fast.objective(view), ref_graph_query_copy_costs(view, eps), view)
+
+
+# --------------------------------------------------------------------------------------
+# Hypothesis property tests
+# --------------------------------------------------------------------------------------
+
+
+@settings(max_examples=1000, deadline=None)
+@given(views())
+def test_never_matches_reference(view: SelectionView) -> None:
+    check_same(NeverQuery(), ref_never, view)
+
+
+@settings(max_examples=1000, deadline=None)
+@given(views())
+def test_topo_matches_reference(view: SelectionView) -> None:
+    check_same(TopoQuery(), ref_topo, view)
+
+
+@settings(max_examples=1000, deadline=None)
+@given(views())
+def test_confidence_matches_reference(view: SelectionView) -> None:
+    check_same(ConfidenceQuery(), ref_confidence, view)
+
+
+@settings(max_examples=1000, deadline=None)
+@given(views())
+def test_brute_force_matches_reference(view: SelectionView) -> None:
+    check_same(BruteForce(), ref_brute_force, view)
+    check_objective(BruteForce().objective(view), ref_brute_force_scores(view), view)
+
+
+@settings(max_examples=1000, deadline=None)
+@given(views())
+def test_binary_tree_matches_reference(view: SelectionView) -> None:
+    check_same(BinaryTreeQuery(), ref_binary_tree, view)
+    check_objective(BinaryTreeQuery().objective(view), ref_binary_tree_leaf_costs(view), view)
+
+
+@settings(max_examples=1000, deadline=None)
+@given(views(), st.sampled_from(EPSILONS))
+def test_graph_forced_matches_reference(view: SelectionView, eps: float) -> None:
+    check_graph(view, eps, forced=True)
+
+
+@settings(max_examples=1000, deadline=None)
+@given(views(), st.sampled_from(EPSILONS))
+def test_graph_not_forced_matches_reference(view: SelectionView, eps: float) -> None:
+    check_graph(view, eps, forced=False)
+
+
+@settings(max_examples=150, deadline=None)
+@given(views())
+def test_mip_matches_brute_force_reference(view: SelectionView) -> None:
+    check_same(MIP(), ref_brute_force, view)
+
+
+@settings(max_examples=1000, deadline=None)
+@given(views())
+def test_p3_matches_reference(view: SelectionView) -> None:
+    got = redundancy_dependent(view.confidence, view.is_and)
+    want = ref_p3(view.confidence.tolist(), view.is_and.tolist())
+    assert math.isclose(got, want, rel_tol=0.0, abs_tol=OBJECTIVE_TOL)
+
+
+# --------------------------------------------------------------------------------------
+# Seeded numpy loops: an explicit number of cases per selector
+# --------------------------------------------------------------------------------------
+
+LOOP_CASES = 1000
+
+
+@pytest.mark.parametrize("name", [*DEFAULT_PAIRS, "mip", "graph"])
+def test_seeded_loop_matches_reference(name: str) -> None:
+    rng = np.random.default_rng(20240501 + sum(map(ord, name)))
+    fast = make_selector(name)
+    reference = REFERENCES[name]
+    for _ in range(LOOP_CASES):
+        check_same(fast, reference, random_view(rng))
+
+
+@pytest.mark.parametrize("forced", [True, False])
+def test_seeded_loop_graph_every_eps(forced: bool) -> None:
+    rng = np.random.default_rng(7 + int(forced))
+    for case in range(LOOP_CASES):
+        check_graph(random_view(rng), EPSILONS[case % len(EPSILONS)], forced)
+
+
+def test_references_cover_every_cli_name() -> None:
+    from modularhil.selectors import SELECTORS
+
+    assert set(REFERENCES) == set(SELECTORS)
+
+
+# --------------------------------------------------------------------------------------
+# The appendix's worked example (DESIGN.md §3)
+# --------------------------------------------------------------------------------------
+
+LOW = 4  # N = 10 in the paper counts the state: 9 queryable modules, M_f at index 4
+
+
+def worked_example(q: float = 0.1) -> SelectionView:
+    confidence = [1.0] * 9
+    confidence[LOW] = 0.1
+    return SelectionView.create(confidence, [q] * 9, True, None, 1.0)
+
+
+ALL_NAMES = ("never", "topo", "confidence", "brute-force", "mip", "binary-tree", "graph")
+
+
+@pytest.mark.parametrize("name", ALL_NAMES)
+def test_worked_example(name: str) -> None:
+    view = worked_example()
+    expected = {"never": None, "topo": 0}.get(name, LOW)
+    assert make_selector(name).select(view) == expected
+    assert REFERENCES[name](view) == expected
+
+
+@pytest.mark.parametrize("eps", [0.5, 1.0, 2.0, 5.0, 8.9, 8.99])
+def test_worked_example_eps_below_critical(eps: float) -> None:
+    view = worked_example(q=0.1)
+    for forced in (True, False):
+        assert GraphQuery(eps=eps, forced=forced).select(view) == LOW
+        assert ref_graph_query(view, eps=eps, forced=forced) == LOW
+
+
+@pytest.mark.parametrize("eps", [9.01, 9.5, 20.0])
+def test_worked_example_eps_above_critical(eps: float) -> None:
+    view = worked_example(q=0.1)
+    assert GraphQuery(eps=eps, forced=False).select(view) is None
+    assert ref_graph_query(view, eps=eps, forced=False) is None
+    # The forced form still asks someone: M_f's copy is the cheapest.
+    assert GraphQuery(eps=eps, forced=True).select(view) == LOW
+    assert ref_graph_query(view, eps=eps, forced=True) == LOW
+
+
+@pytest.mark.parametrize("q", [0.0, 0.1, 0.5, 0.8, 0.89])
+def test_worked_example_q_below_critical(q: float) -> None:
+    view = worked_example(q=q)
+    assert GraphQuery(eps=1.0, forced=False).select(view) == LOW
+    assert ref_graph_query(view, eps=1.0, forced=False) == LOW
+
+
+@pytest.mark.parametrize("q", [0.91, 1.0, 1.5])
+def test_worked_example_q_above_critical(q: float) -> None:
+    view = worked_example(q=q)
+    assert GraphQuery(eps=1.0, forced=False).select(view) is None
+    assert ref_graph_query(view, eps=1.0, forced=False) is None
+
+
+# --------------------------------------------------------------------------------------
+# Paper defaults: 9 modules, 3 at 0.1, the rest 1, Q = 0.32, c_expert = 1, all-AND
+# --------------------------------------------------------------------------------------
+
+LOWS = (2, 5, 7)
+SMART = ("confidence", "brute-force", "mip", "binary-tree", "graph")
+
+
+def paper_default(asked: tuple[int, ...] = ()) -> SelectionView:
+    confidence = [1.0] * 9
+    for i in LOWS:
+        confidence[i] = 0.1
+    mask = [i in asked for i in range(9)]
+    return SelectionView.create(confidence, [0.32] * 9, True, mask, 1.0)
+
+
+@pytest.mark.parametrize("name", SMART)
+def test_paper_default_first_and_second_choice(name: str) -> None:
+    assert make_selector(name).select(paper_default()) == 2
+    assert REFERENCES[name](paper_default()) == 2
+    assert make_selector(name).select(paper_default(asked=(2,))) == 5
+    assert REFERENCES[name](paper_default(asked=(2,))) == 5
+    assert make_selector(name).select(paper_default(asked=(2, 5))) == 7
+
+
+def test_paper_default_graph_not_forced() -> None:
+    for asked, expected in (((), 2), ((2,), 5), ((2, 5), 7), ((2, 5, 7), None)):
+        view = paper_default(asked)
+        assert GraphQuery(forced=False).select(view) == expected
+        assert ref_graph_query(view, forced=False) == expected
+
+
+def test_paper_default_never_and_topo() -> None:
+    for asked in ((), (2,)):
+        view = paper_default(asked)
+        assert make_selector("never").select(view) is None
+        assert make_selector("topo").select(view) == 0
+        assert ref_never(view) is None and ref_topo(view) == 0
+
+
+# --------------------------------------------------------------------------------------
+# Large N: no underflow
+# --------------------------------------------------------------------------------------
+
+
+def test_large_n_low_confidence_does_not_underflow() -> None:
+    rng = np.random.default_rng(100)
+    n = 100
+    for cost in (np.full(n, 0.32), rng.uniform(0.0, 2.0, n)):
+        view = SelectionView.create(np.full(n, 0.1), cost, True, rng.random(n) < 0.2, 1.0)
+        for fast, reference, values in (
+            (BruteForce(), ref_brute_force, ref_brute_force_scores(view)),
+            (BinaryTreeQuery(), ref_binary_tree, ref_binary_tree_leaf_costs(view)),
+        ):
+            objective = fast.objective(view)
+            candidates = view.candidates
+            assert np.all(np.isfinite(objective[candidates]))
+            check_objective(objective, values, view)
+            assert fast.select(view) == reference(view)
+        # The AND product 0.1**99 ~ 1e-99 is tiny but representable: with one module
+        # answered at c_expert = 1 the product is 0.1**(k) for the k unanswered others.
+        k = int(np.count_nonzero(~view.asked)) - 1
+        first = int(np.flatnonzero(candidates)[0])
+        expected = 1.0 - 0.1**k
+        assert BruteForce().objective(view)[first] - view.cost[first] == pytest.approx(expected)
