@@ -23,21 +23,39 @@ def test_help_on_every_command():
         assert "Usage" in r.output
 
 
-@pytest.mark.parametrize("name", ["never", "topo", "confidence", "brute-force", "mip", "binary-tree", "graph"])
+@pytest.mark.parametrize(
+    "name", ["never", "topo", "confidence", "brute-force", "mip", "binary-tree", "graph"]
+)
 def test_select_json_for_every_selector(name):
     r = cli("select", EXAMPLES / "bite_acquisition.json", "--selector", name, "--json")
     assert r.exit_code == 0, r.output
     data = json.loads(r.output)
     expected = {"never": None, "topo": "food_type"}.get(name, "skill")
     assert data["selected"] == expected
-    assert [m["name"] for m in data["modules"]] == ["food_type", "bounding_box", "skill", "skill_parameters"]
+    assert [m["name"] for m in data["modules"]] == [
+        "food_type",
+        "bounding_box",
+        "skill",
+        "skill_parameters",
+    ]
     assert set(data["proxies"]) == {
-        "product_of_confidences", "sum_of_uncertainties", "redundancy_dependent", "reward_estimate"
+        "product_of_confidences",
+        "sum_of_uncertainties",
+        "redundancy_dependent",
+        "reward_estimate",
     }
 
 
 def test_select_with_queried_modules():
-    r = cli("select", EXAMPLES / "bite_acquisition.json", "--selector", "confidence", "--queried", "skill", "--json")
+    r = cli(
+        "select",
+        EXAMPLES / "bite_acquisition.json",
+        "--selector",
+        "confidence",
+        "--queried",
+        "skill",
+        "--json",
+    )
     data = json.loads(r.output)
     assert data["queried"] == ["skill"]
     assert data["selected"] == "food_type"  # all remaining at 1.0: earliest
@@ -73,25 +91,48 @@ def test_validate_ok():
 
 
 BAD = {
-    "cycle.json": {"modules": [
-        {"name": "a", "parents": ["state", "c"], "confidence": 1, "query_cost": 0.1},
-        {"name": "b", "parents": ["a"], "confidence": 1, "query_cost": 0.1},
-        {"name": "c", "parents": ["b"], "confidence": 1, "query_cost": 0.1},
-        {"name": "d", "parents": ["c"], "confidence": 1, "query_cost": 0.1}]},
-    "unknown_parent.json": {"modules": [{"name": "a", "parents": ["cam"], "confidence": 1, "query_cost": 0.1}]},
+    "cycle.json": {
+        "modules": [
+            {"name": "a", "parents": ["state", "c"], "confidence": 1, "query_cost": 0.1},
+            {"name": "b", "parents": ["a"], "confidence": 1, "query_cost": 0.1},
+            {"name": "c", "parents": ["b"], "confidence": 1, "query_cost": 0.1},
+            {"name": "d", "parents": ["c"], "confidence": 1, "query_cost": 0.1},
+        ]
+    },
+    "unknown_parent.json": {
+        "modules": [{"name": "a", "parents": ["cam"], "confidence": 1, "query_cost": 0.1}]
+    },
     "missing_parents.json": {"modules": [{"name": "a", "confidence": 1, "query_cost": 0.1}]},
-    "empty_parents.json": {"modules": [{"name": "a", "parents": [], "confidence": 1, "query_cost": 0.1}]},
-    "duplicate.json": {"modules": [
-        {"name": "a", "parents": ["state"], "confidence": 1, "query_cost": 0.1},
-        {"name": "a", "parents": ["state"], "confidence": 1, "query_cost": 0.1}]},
-    "two_leaves.json": {"modules": [
-        {"name": "a", "parents": ["state"], "confidence": 1, "query_cost": 0.1},
-        {"name": "b", "parents": ["state"], "confidence": 1, "query_cost": 0.1}]},
-    "confidence.json": {"modules": [{"name": "a", "parents": ["state"], "confidence": 1.2, "query_cost": 0.1}]},
-    "cost.json": {"modules": [{"name": "a", "parents": ["state"], "confidence": 1, "query_cost": -1}]},
-    "gate.json": {"modules": [{"name": "a", "parents": ["state"], "gate": "NAND", "confidence": 1, "query_cost": 0.1}]},
+    "empty_parents.json": {
+        "modules": [{"name": "a", "parents": [], "confidence": 1, "query_cost": 0.1}]
+    },
+    "duplicate.json": {
+        "modules": [
+            {"name": "a", "parents": ["state"], "confidence": 1, "query_cost": 0.1},
+            {"name": "a", "parents": ["state"], "confidence": 1, "query_cost": 0.1},
+        ]
+    },
+    "two_leaves.json": {
+        "modules": [
+            {"name": "a", "parents": ["state"], "confidence": 1, "query_cost": 0.1},
+            {"name": "b", "parents": ["state"], "confidence": 1, "query_cost": 0.1},
+        ]
+    },
+    "confidence.json": {
+        "modules": [{"name": "a", "parents": ["state"], "confidence": 1.2, "query_cost": 0.1}]
+    },
+    "cost.json": {
+        "modules": [{"name": "a", "parents": ["state"], "confidence": 1, "query_cost": -1}]
+    },
+    "gate.json": {
+        "modules": [
+            {"name": "a", "parents": ["state"], "gate": "NAND", "confidence": 1, "query_cost": 0.1}
+        ]
+    },
     "empty.json": {"modules": []},
-    "typo.json": {"modules": [{"name": "a", "parents": ["state"], "confidnce": 1, "query_cost": 0.1}]},
+    "typo.json": {
+        "modules": [{"name": "a", "parents": ["state"], "confidnce": 1, "query_cost": 0.1}]
+    },
 }
 EXPECT = {
     "cycle.json": "cycle",
@@ -115,7 +156,9 @@ def test_bad_graph_files_give_one_clear_line(tmp_path, fname):
     for cmd in (["validate", p], ["select", p, "--selector", "graph"]):
         proc = subprocess.run(
             [sys.executable, "-m", "modularhil.cli", *map(str, cmd)],
-            capture_output=True, text=True, check=False,
+            capture_output=True,
+            text=True,
+            check=False,
         )
         assert proc.returncode == 1
         lines = proc.stderr.strip().splitlines()
@@ -127,7 +170,9 @@ def test_bad_graph_files_give_one_clear_line(tmp_path, fname):
 
 def test_nan_values_and_bad_syntax(tmp_path):
     p = tmp_path / "nan.json"
-    p.write_text('{"modules": [{"name": "a", "parents": ["state"], "confidence": NaN, "query_cost": 0.1}]}')
+    p.write_text(
+        '{"modules": [{"name": "a", "parents": ["state"], "confidence": NaN, "query_cost": 0.1}]}'
+    )
     r = cli("validate", p)
     assert r.exit_code == 1
     p2 = tmp_path / "nan_cost.yaml"

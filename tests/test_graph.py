@@ -74,7 +74,7 @@ def test_query_cost_may_depend_on_time_and_history():
 
 def test_cost_function_returning_negative_is_an_error():
     g = chain(["a"], query_cost=[lambda t, h: -1.0])
-    with pytest.raises(GraphError, match="'a'.*query_cost"):
+    with pytest.raises(GraphError, match=r"'a'.*query_cost"):
         g.costs(0)
 
 
@@ -144,7 +144,9 @@ def test_invalid_modules(kwargs, pattern):
 
 def test_cycle_message_names_the_cycle():
     with pytest.raises(GraphError) as e:
-        ModuleGraph((m("a", [STATE]), m("b", ["a", "d"]), m("c", ["b"]), m("d", ["c"]), m("z", ["d"])))
+        ModuleGraph(
+            (m("a", [STATE]), m("b", ["a", "d"]), m("c", ["b"]), m("d", ["c"]), m("z", ["d"]))
+        )
     msg = str(e.value)
     assert "cycle" in msg and "b" in msg and "c" in msg and "d" in msg
 

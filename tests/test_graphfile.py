@@ -9,9 +9,21 @@ def test_json_and_yaml_give_the_same_graph(tmp_path):
     data = {
         "expert_confidence": 0.9,
         "modules": [
-            {"name": "food_type", "parents": ["state"], "gate": "AND", "confidence": 0.9, "query_cost": 0.32},
-            {"name": "box", "parents": ["food_type"], "gate": "or", "confidence": 0.5, "query_cost": 0.1,
-             "expert_confidence": 0.7},
+            {
+                "name": "food_type",
+                "parents": ["state"],
+                "gate": "AND",
+                "confidence": 0.9,
+                "query_cost": 0.32,
+            },
+            {
+                "name": "box",
+                "parents": ["food_type"],
+                "gate": "or",
+                "confidence": 0.5,
+                "query_cost": 0.1,
+                "expert_confidence": 0.7,
+            },
         ],
     }
     pj = tmp_path / "g.json"
@@ -37,7 +49,9 @@ def test_save_and_load_round_trip(tmp_path):
 
 
 def test_default_gate_is_and():
-    g = graph_from_text('{"modules": [{"name": "a", "parents": ["state"], "confidence": 1, "query_cost": 0}]}')
+    g = graph_from_text(
+        '{"modules": [{"name": "a", "parents": ["state"], "confidence": 1, "query_cost": 0}]}'
+    )
     assert g.is_and.tolist() == [True]
 
 
@@ -47,14 +61,27 @@ def test_default_gate_is_and():
         ("[]", "must hold an object"),
         ('{"modules": [], "extra": 1}', "unknown top-level key 'extra'"),
         ('{"modules": [1]}', "module #1: expected an object"),
-        ('{"modules": [{"name": "a", "parents": ["state"], "query_cost": 0}]}', "'a': missing 'confidence'"),
-        ('{"modules": [{"name": "a", "parents": ["state"], "confidence": 1}]}', "'a': missing 'query_cost'"),
-        ('{"modules": [{"name": "a", "parents": ["state"], "confidence": "high", "query_cost": 0}]}',
-         "'a': confidence must be a number"),
-        ('{"modules": [{"name": "a", "parents": ["state"], "confidence": 1, "query_cost": null}]}',
-         "'a': query_cost must be a number"),
-        ('{"expert_confidence": 2, "modules": [{"name": "a", "parents": ["state"], "confidence": 1, '
-         '"query_cost": 0}]}', "expert_confidence must be in"),
+        (
+            '{"modules": [{"name": "a", "parents": ["state"], "query_cost": 0}]}',
+            "'a': missing 'confidence'",
+        ),
+        (
+            '{"modules": [{"name": "a", "parents": ["state"], "confidence": 1}]}',
+            "'a': missing 'query_cost'",
+        ),
+        (
+            '{"modules": [{"name": "a", "parents": ["state"], "confidence": "high", "query_cost": 0}]}',
+            "'a': confidence must be a number",
+        ),
+        (
+            '{"modules": [{"name": "a", "parents": ["state"], "confidence": 1, "query_cost": null}]}',
+            "'a': query_cost must be a number",
+        ),
+        (
+            '{"expert_confidence": 2, "modules": [{"name": "a", "parents": ["state"], "confidence": 1, '
+            '"query_cost": 0}]}',
+            "expert_confidence must be in",
+        ),
     ],
 )
 def test_errors(text, pattern):

@@ -3,6 +3,7 @@ import json
 
 import numpy as np
 import pytest
+from graph_builders import random_graph
 
 from modularhil import (
     STATE,
@@ -24,8 +25,6 @@ from modularhil import (
 )
 from modularhil.events import EpisodeEnd, EpisodeStart
 from modularhil.sim.logic_world import LogicWorld
-
-from graph_builders import random_graph
 
 
 def run(graph, correct, selector="graph", algorithm="quc-wa", seed=0, **kw):
@@ -74,14 +73,23 @@ def kinds(record):
 
 def test_execute_first_executes_before_asking():
     rec = run(four_chain(), {**ALL_OK, "m3": False}, algorithm="execute-first")
-    assert kinds(rec) == ["EpisodeStart", "ExecutionEvent", "QueryEvent", "ExecutionEvent", "EpisodeEnd"]
+    assert kinds(rec) == [
+        "EpisodeStart",
+        "ExecutionEvent",
+        "QueryEvent",
+        "ExecutionEvent",
+        "EpisodeEnd",
+    ]
     assert rec.queries[0].module == "m3"
     assert rec.success and rec.failed_attempts == 1 and rec.total_timesteps == 3
 
 
 def test_query_then_execute_alternates():
-    rec = run(four_chain((0.1, 1.0, 0.1, 1.0)), {**ALL_OK, "m1": False, "m3": False},
-              algorithm="query-then-execute")
+    rec = run(
+        four_chain((0.1, 1.0, 0.1, 1.0)),
+        {**ALL_OK, "m1": False, "m3": False},
+        algorithm="query-then-execute",
+    )
     assert kinds(rec)[1:-1] == ["QueryEvent", "ExecutionEvent", "QueryEvent", "ExecutionEvent"]
     assert [q.module for q in rec.queries] == ["m1", "m3"]
 
@@ -108,15 +116,26 @@ def test_query_for_all_asks_everything_in_topo_order():
 
 
 def test_horizon_stops_the_episode():
-    rec = run(four_chain(), {**ALL_OK, "m2": False}, selector="never", algorithm="query-then-execute", horizon=3)
+    rec = run(
+        four_chain(),
+        {**ALL_OK, "m2": False},
+        selector="never",
+        algorithm="query-then-execute",
+        horizon=3,
+    )
     assert len(rec.executions) == 3 and not rec.success
     end = rec.events[-1]
     assert isinstance(end, EpisodeEnd) and end.reason == "horizon" and end.t == 3
 
 
 def test_max_executions():
-    rec = run(four_chain(), {**ALL_OK, "m2": False}, selector="never", algorithm="execute-first",
-              max_executions=3)
+    rec = run(
+        four_chain(),
+        {**ALL_OK, "m2": False},
+        selector="never",
+        algorithm="execute-first",
+        max_executions=3,
+    )
     assert len(rec.executions) == 3 and rec.events[-1].reason == "max_executions"
 
 
@@ -191,7 +210,7 @@ def test_policy_confidence_is_validated():
         def execute(self, a):
             return True
 
-    with pytest.raises(ValueError, match="'a'.*1.5"):
+    with pytest.raises(ValueError, match=r"'a'.*1.5"):
         loop.run("s", H(), E())
 
 
@@ -249,9 +268,14 @@ def test_jsonl_round_trip_is_lossless(tmp_path):
 
 def test_bad_jsonl_line_is_reported_with_its_number():
     with pytest.raises(ValueError, match="line 2"):
-        EpisodeRecord.from_jsonl(['{"type": "end", "t": 0, "at": 0, "success": true, "reason": "success", '
-                                  '"queries": 0, "executions": 1, "failed_attempts": 0, "query_cost": 0, '
-                                  '"computation_time_s": 0}', '{"type": "bogus"}'])
+        EpisodeRecord.from_jsonl(
+            [
+                '{"type": "end", "t": 0, "at": 0, "success": true, "reason": "success", '
+                '"queries": 0, "executions": 1, "failed_attempts": 0, "query_cost": 0, '
+                '"computation_time_s": 0}',
+                '{"type": "bogus"}',
+            ]
+        )
 
 
 def test_event_writer_persists_each_event_as_it_happens(tmp_path):
@@ -269,7 +293,9 @@ def test_event_writer_persists_each_event_as_it_happens(tmp_path):
             seen_lines.append(len(path.read_text().splitlines()))
 
     with JsonlEventWriter(path) as w:
-        loop = RecoveryLoop(g, world.policies(), GraphQuery(), make_algorithm("quc-wa"), on_event=Spy(w))
+        loop = RecoveryLoop(
+            g, world.policies(), GraphQuery(), make_algorithm("quc-wa"), on_event=Spy(w)
+        )
         rec = loop.run(True, world, world)
     assert seen_lines == list(range(1, len(rec) + 1))
     assert EpisodeRecord.from_jsonl(path).events == rec.events

@@ -1,0 +1,56 @@
+"""The README's examples run and print what the README says they print."""
+
+import contextlib
+import io
+import re
+from pathlib import Path
+
+README = Path(__file__).resolve().parent.parent / "README.md"
+
+
+def python_blocks():
+    return re.findall(r"```python\n(.*?)```", README.read_text(), re.S)
+
+
+def run_block(code, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        exec(compile(code, "README.md", "exec"), {"__name__": "readme"})
+    return buf.getvalue().splitlines()
+
+
+def test_readme_has_examples():
+    assert len(python_blocks()) >= 3
+
+
+def test_tour(tmp_path, monkeypatch):
+    out = run_block(python_blocks()[0], tmp_path, monkeypatch)
+    assert out[0] == "['skill'] True"
+    assert (tmp_path / "episode.jsonl").exists()
+
+
+def test_selectors_example(tmp_path, monkeypatch):
+    out = run_block(python_blocks()[1], tmp_path, monkeypatch)
+    assert out == [
+        "never None",
+        "topo 0",
+        "confidence 2",
+        "brute-force 2",
+        "binary-tree 2",
+        "graph 2",
+    ]
+
+
+def test_custom_selector_example(tmp_path, monkeypatch):
+    assert run_block(python_blocks()[2], tmp_path, monkeypatch) == ["0"]
+
+
+def test_quick_start_block_has_exactly_two_commands():
+    text = README.read_text()
+    section = text.split("## Quick start", 1)[1]
+    block = re.search(r"```[a-z]*\n(.*?)```", section, re.S).group(1)
+    lines = [ln for ln in block.strip().splitlines() if ln.strip()]
+    assert len(lines) == 2
+    assert "modularhil demo" in lines[0] or "modularhil reproduce" in lines[0]
+    assert "pytest" in lines[1]
