@@ -21,6 +21,7 @@ from typing import ClassVar
 import numpy as np
 
 from modularhil.objectives import reward_estimate
+from modularhil.selectors.base import TIE_TOL
 from modularhil.view import SelectionView
 
 
@@ -87,7 +88,11 @@ class QueryUntilConfident(QueryingAlgorithm):
 
 
 class QueryUntilConfidentWorkloadAware(QueryingAlgorithm):
-    """Query while the confidence gain c_expert - c_i is at least lambda * q_i(t)."""
+    """Query while the confidence gain c_expert - c_i is at least lambda * q_i(t).
+
+    The paper stops when c_expert - c_i < lambda * q_i(t); values within TIE_TOL
+    (1e-9) of equality are treated as equal, so rounding never decides.
+    """
 
     name = "quc-wa"
 
@@ -100,7 +105,8 @@ class QueryUntilConfidentWorkloadAware(QueryingAlgorithm):
 
     def ask(self, state: RoundState, view: SelectionView, candidate: int) -> bool:
         gain = view.expert_confidence[candidate] - view.confidence[candidate]
-        return bool(gain >= self.lam * view.cost[candidate])
+        # Equality (within rounding, e.g. 1 - 0.68 vs 0.32) counts as worth asking.
+        return bool(gain >= self.lam * view.cost[candidate] - TIE_TOL)
 
 
 class QueryForAll(QueryingAlgorithm):
