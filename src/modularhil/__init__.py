@@ -8,6 +8,7 @@ whether to ask or to act; :class:`RecoveryLoop` runs the episode against a
 """
 
 from modularhil.answers import Answer, AnswerCache
+from modularhil.driver import EpisodeWorld, Outcome, drive
 from modularhil.events import (
     EpisodeEnd,
     EpisodeRecord,
@@ -70,6 +71,7 @@ __all__ = [
     "EpisodeEnd",
     "EpisodeRecord",
     "EpisodeStart",
+    "EpisodeWorld",
     "Event",
     "ExecuteFirst",
     "ExecutionEvent",
@@ -86,6 +88,7 @@ __all__ = [
     "ModulePolicy",
     "ModuleSelector",
     "NeverQuery",
+    "Outcome",
     "PastQuery",
     "Query",
     "QueryEvent",
@@ -99,6 +102,7 @@ __all__ = [
     "SelectionView",
     "TopoQuery",
     "chain",
+    "drive",
     "earliest_min",
     "episode_objective",
     "graph_from_dict",

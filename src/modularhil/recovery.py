@@ -30,6 +30,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from modularhil.answers import AnswerCache
+from modularhil.driver import drive
 from modularhil.events import (
     EpisodeEnd,
     EpisodeRecord,
@@ -41,7 +42,7 @@ from modularhil.events import (
     jsonable,
 )
 from modularhil.graph import STATE, GraphError, ModuleGraph, PastQuery
-from modularhil.querying import QueryingAlgorithm, RoundState
+from modularhil.querying import QueryingAlgorithm
 from modularhil.selectors.base import ModuleSelector
 from modularhil.view import SelectionView
 
@@ -218,80 +219,41 @@ class _Episode:
             )
         )
         self.run_modules(list(range(len(self.g.order))))
-        executions = failed = queries = 0
-        query_cost = compute_total = 0.0
-        success = False
-        reason = "horizon"
-        while self.t < loop.horizon:
-            if loop.max_executions is not None and executions >= loop.max_executions:
-                reason = "max_executions"
-                break
-            round_queries = 0
-            compute = 0.0
-            while self.t < loop.horizon:
-                tic = time.perf_counter()
-                v = self.view()
-                rs = RoundState(executions, round_queries)
-                m = loop.selector.select(v)
-                go = m is not None and loop.algorithm.ask(rs, v, m)
-                compute += time.perf_counter() - tic
-                if not go or m is None:
-                    break
-                cost = float(v.cost[m])
-                self.ask(m, cost, compute)
-                compute_total += compute
-                compute = 0.0
-                queries += 1
-                query_cost += cost
-                round_queries += 1
-                tic = time.perf_counter()
-                stop = loop.algorithm.stop_after_query(
-                    RoundState(executions, round_queries), self.view()
-                )
-                compute += time.perf_counter() - tic
-                if stop:
-                    break
-            if self.t >= loop.horizon:
-                compute_total += compute
-                break
-            action = self.outputs[self.g.index(self.g.action)]
-            tic = time.perf_counter()
-            ok = bool(self.executor.execute(action))
-            duration = time.perf_counter() - tic
-            self.emit(
-                ExecutionEvent(
-                    t=self.t,
-                    at=time.time(),
-                    action=action,
-                    success=ok,
-                    compute_time_s=compute,
-                    duration_s=duration,
-                )
-            )
-            compute_total += compute
-            self.t += 1
-            executions += 1
-            if ok:
-                success = True
-                reason = "success"
-                break
-            failed += 1
+        outcome = drive(self, loop.selector, loop.algorithm, loop.horizon, loop.max_executions)
         self.emit(
             EpisodeEnd(
                 t=self.t,
                 at=time.time(),
-                success=success,
-                reason=reason,
-                queries=queries,
-                executions=executions,
-                failed_attempts=failed,
-                query_cost=query_cost,
-                computation_time_s=compute_total,
+                success=outcome.success,
+                reason=outcome.reason,
+                queries=outcome.queries,
+                executions=outcome.executions,
+                failed_attempts=outcome.failed_attempts,
+                query_cost=outcome.query_cost,
+                computation_time_s=outcome.computation_time_s,
             )
         )
         return self.record
 
-    def ask(self, m: int, cost: float, compute: float) -> None:
+    def execute(self, compute_s: float) -> bool:
+        action = self.outputs[self.g.index(self.g.action)]
+        tic = time.perf_counter()
+        ok = bool(self.executor.execute(action))
+        duration = time.perf_counter() - tic
+        self.emit(
+            ExecutionEvent(
+                t=self.t,
+                at=time.time(),
+                action=action,
+                success=ok,
+                compute_time_s=compute_s,
+                duration_s=duration,
+            )
+        )
+        self.t += 1
+        return ok
+
+    def query(self, m: int, cost: float, compute_s: float) -> None:
         name = self.g.order[m]
         query = Query(
             module=name,
@@ -315,7 +277,7 @@ class _Episode:
                 previous_output=query.output,
                 previous_confidence=query.confidence,
                 invalidated=invalidated,
-                compute_time_s=compute,
+                compute_time_s=compute_s,
                 response_time_s=response,
             )
         )

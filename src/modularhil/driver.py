@@ -1,0 +1,115 @@
+"""The round structure every recovery episode follows, in one place.
+
+Each round: ask the selector for a module; let the querying algorithm decide
+whether to ask about it; after an answer, let it decide whether to stop; then
+execute. The episode ends at a successful execution, at the horizon (each query and
+each execution is one timestep) or after ``max_executions`` attempts.
+
+:func:`drive` runs this against any :class:`EpisodeWorld`: the real-robot loop
+(:class:`~modularhil.recovery.RecoveryLoop`) and the fast synthetic engine both use
+it, so they cannot drift apart. Computation time is the wall time spent in the
+selector and the querying algorithm (building the view included), measured here.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Protocol
+
+from modularhil.querying import QueryingAlgorithm, RoundState
+from modularhil.selectors.base import ModuleSelector
+from modularhil.view import SelectionView
+
+
+class EpisodeWorld(Protocol):
+    """What :func:`drive` needs from an episode in progress."""
+
+    t: int
+
+    def view(self) -> SelectionView:
+        """The selector's view now (current confidences, costs at ``t``, answered)."""
+        ...
+
+    def query(self, module: int, cost: float, compute_s: float) -> None:
+        """Ask about ``module``, apply the answer, advance ``t`` by one."""
+        ...
+
+    def execute(self, compute_s: float) -> bool:
+        """Execute the current action, advance ``t`` by one, return success."""
+        ...
+
+
+@dataclass(frozen=True, slots=True)
+class Outcome:
+    """How an episode ended, with the paper's per-trial counts."""
+
+    success: bool
+    reason: str
+    queries: int
+    executions: int
+    failed_attempts: int
+    query_cost: float
+    computation_time_s: float
+    timesteps: int
+
+
+def drive(
+    world: EpisodeWorld,
+    selector: ModuleSelector,
+    algorithm: QueryingAlgorithm,
+    horizon: int,
+    max_executions: int | None = None,
+) -> Outcome:
+    """Play one episode on ``world`` with ``selector`` and ``algorithm``."""
+    clock = time.perf_counter
+    executions = failed = queries = 0
+    query_cost = compute_total = 0.0
+    success = False
+    reason = "horizon"
+    while world.t < horizon:
+        if max_executions is not None and executions >= max_executions:
+            reason = "max_executions"
+            break
+        round_queries = 0
+        compute = 0.0
+        while world.t < horizon:
+            tic = clock()
+            v = world.view()
+            m = selector.select(v)
+            go = m is not None and algorithm.ask(RoundState(executions, round_queries), v, m)
+            compute += clock() - tic
+            if not go or m is None:
+                break
+            cost = float(v.cost[m])
+            world.query(m, cost, compute)
+            compute_total += compute
+            compute = 0.0
+            queries += 1
+            query_cost += cost
+            round_queries += 1
+            tic = clock()
+            stop = algorithm.stop_after_query(RoundState(executions, round_queries), world.view())
+            compute += clock() - tic
+            if stop:
+                break
+        compute_total += compute
+        if world.t >= horizon:
+            break
+        ok = world.execute(compute)
+        executions += 1
+        if ok:
+            success = True
+            reason = "success"
+            break
+        failed += 1
+    return Outcome(
+        success=success,
+        reason=reason,
+        queries=queries,
+        executions=executions,
+        failed_attempts=failed,
+        query_cost=query_cost,
+        computation_time_s=compute_total,
+        timesteps=world.t,
+    )
