@@ -206,9 +206,7 @@ def build_layered_graph(view: SelectionView, eps: float = 1.0) -> nx.DiGraph:
             graph.add_edge(
                 node, failure, weight=1.0 - float(view.confidence[j]), kind="auto", module=j
             )
-            graph.add_edge(
-                node, success, weight=eps * float(view.cost[j]), kind="query", module=j
-            )
+            graph.add_edge(node, success, weight=eps * float(view.cost[j]), kind="query", module=j)
         previous = [success, failure]
     for node in previous:
         graph.add_edge(node, SINK, weight=0.0, kind="end", module=None)

@@ -15,6 +15,7 @@ CORE = [
     "answers.py",
     "events.py",
     "recovery.py",
+    "driver.py",
     *[f"selectors/{p.name}" for p in (PKG / "selectors").glob("*.py")],
 ]
 APPLICATIONS = (

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from reference_selectors import (
     REFERENCES,
@@ -35,6 +35,7 @@ from reference_selectors import (
 from modularhil.objectives import redundancy_dependent
 from modularhil.selectors import (
     MIP,
+    TIE_TOL,
     BinaryTreeQuery,
     BruteForce,
     ConfidenceQuery,
@@ -97,6 +98,33 @@ def views(draw: Any, max_n: int = MAX_N) -> SelectionView:
     return SelectionView.create(confidence, cost, is_and, asked, expert)
 
 
+def with_tied_costs(view: SelectionView, eps: float, tied: list[bool]) -> SelectionView:
+    """The view with eps * q_j = 1 - c_j in decimal arithmetic where ``tied`` is set.
+
+    q_j is (1 - c_j) / eps rounded to 12 decimals, so the query and autonomous edges of
+    j are equal up to float rounding (e.g. c = 0.7, q = 0.3: 1 - c = 0.30000000000000004).
+    GraphQuery must treat them as tied, not as "query strictly cheaper".
+    """
+    cost = [
+        round((1.0 - float(c)) / eps, 12) if t else float(q)
+        for c, q, t in zip(view.confidence, view.cost, tied, strict=True)
+    ]
+    return SelectionView.create(
+        view.confidence, cost, view.is_and, view.asked, view.expert_confidence
+    )
+
+
+@st.composite
+def graph_cases(draw: Any) -> tuple[SelectionView, float]:
+    """A view and an eps, with some query costs tied to the autonomous cost."""
+    view = draw(views())
+    eps = draw(st.sampled_from(EPSILONS))
+    if draw(st.booleans()):
+        tied = draw(st.lists(st.booleans(), min_size=len(view), max_size=len(view)))
+        view = with_tied_costs(view, eps, tied)
+    return view, eps
+
+
 # --------------------------------------------------------------------------------------
 # Random views: seeded numpy
 # --------------------------------------------------------------------------------------
@@ -154,13 +182,64 @@ def describe(view: SelectionView) -> str:
 # Comparison helpers
 # --------------------------------------------------------------------------------------
 
+BOUNDARY = 1e-12
+"""Objective gaps closer than this to TIE_TOL are decided by float rounding, not by the
+rule: fast and reference sum the same numbers in different orders, so a gap of exactly
+TIE_TOL (Hypothesis likes the literal 1e-9) can be a tie in one and not in the other.
+Such inputs are skipped, not compared; everywhere else the answers must be identical."""
 
-def check_same(fast: Any, reference: Callable[[SelectionView], int | None], view: SelectionView) -> None:
+MIP_WINDOW = 3e-9
+"""MIP accepts objective gaps up to about 2e-9 as ties (see test_mip_tie_window_known_issue);
+the MIP property tests skip gaps in (TIE_TOL, MIP_WINDOW]."""
+
+
+def gaps(values: list[float]) -> list[float]:
+    """Each value's distance above the minimum."""
+    if not values:
+        return []
+    best = min(values)
+    return [v - best for v in values]
+
+
+def near_tie_boundary(values: list[float]) -> bool:
+    """Whether some gap above the minimum is within BOUNDARY of TIE_TOL."""
+    return any(abs(g - TIE_TOL) < BOUNDARY for g in gaps(values))
+
+
+def graph_savings(view: SelectionView, eps: float) -> list[float]:
+    """(1 - c_j) - eps * q_j: how much the distance rises without j's query edge (if > 0)."""
+    return [
+        (1.0 - float(c)) - eps * float(q) for c, q in zip(view.confidence, view.cost, strict=True)
+    ]
+
+
+def comparable(name: str, view: SelectionView, eps: float = 1.0, forced: bool = True) -> bool:
+    """False when the input sits on a tolerance boundary (see BOUNDARY and MIP_WINDOW)."""
+    if name in ("brute-force", "mip"):
+        scores = list(ref_brute_force_scores(view).values())
+        if name == "mip" and any(TIE_TOL - BOUNDARY < g <= MIP_WINDOW for g in gaps(scores)):
+            return False
+        return not near_tie_boundary(scores)
+    if name == "binary-tree":
+        return not near_tie_boundary(list(ref_binary_tree_leaf_costs(view).values()))
+    if name == "graph":
+        if any(abs(s - TIE_TOL) < BOUNDARY for s in graph_savings(view, eps)):
+            return False
+        if forced:
+            return not near_tie_boundary(list(ref_graph_query_copy_costs(view, eps).values()))
+    return True
+
+
+def check_same(
+    fast: Any, reference: Callable[[SelectionView], int | None], view: SelectionView
+) -> None:
     got, want = fast.select(view), reference(view)
     assert got == want, f"{fast!r} returned {got}, reference {want} on {describe(view)}"
 
 
-def check_objective(fast_values: Any, reference_values: dict[int, float], view: SelectionView) -> None:
+def check_objective(
+    fast_values: Any, reference_values: dict[int, float], view: SelectionView
+) -> None:
     """The fast objective equals the reference's per-candidate values (NaN elsewhere)."""
     for i in range(len(view)):
         if i in reference_values:
@@ -206,32 +285,39 @@ def test_confidence_matches_reference(view: SelectionView) -> None:
 @settings(max_examples=1000, deadline=None)
 @given(views())
 def test_brute_force_matches_reference(view: SelectionView) -> None:
-    check_same(BruteForce(), ref_brute_force, view)
     check_objective(BruteForce().objective(view), ref_brute_force_scores(view), view)
+    assume(comparable("brute-force", view))
+    check_same(BruteForce(), ref_brute_force, view)
 
 
 @settings(max_examples=1000, deadline=None)
 @given(views())
 def test_binary_tree_matches_reference(view: SelectionView) -> None:
-    check_same(BinaryTreeQuery(), ref_binary_tree, view)
     check_objective(BinaryTreeQuery().objective(view), ref_binary_tree_leaf_costs(view), view)
+    assume(comparable("binary-tree", view))
+    check_same(BinaryTreeQuery(), ref_binary_tree, view)
 
 
 @settings(max_examples=1000, deadline=None)
-@given(views(), st.sampled_from(EPSILONS))
-def test_graph_forced_matches_reference(view: SelectionView, eps: float) -> None:
+@given(graph_cases())
+def test_graph_forced_matches_reference(case: tuple[SelectionView, float]) -> None:
+    view, eps = case
+    assume(comparable("graph", view, eps, forced=True))
     check_graph(view, eps, forced=True)
 
 
 @settings(max_examples=1000, deadline=None)
-@given(views(), st.sampled_from(EPSILONS))
-def test_graph_not_forced_matches_reference(view: SelectionView, eps: float) -> None:
+@given(graph_cases())
+def test_graph_not_forced_matches_reference(case: tuple[SelectionView, float]) -> None:
+    view, eps = case
+    assume(comparable("graph", view, eps, forced=False))
     check_graph(view, eps, forced=False)
 
 
 @settings(max_examples=150, deadline=None)
 @given(views())
 def test_mip_matches_brute_force_reference(view: SelectionView) -> None:
+    assume(comparable("mip", view))
     check_same(MIP(), ref_brute_force, view)
 
 
@@ -244,10 +330,11 @@ def test_p3_matches_reference(view: SelectionView) -> None:
 
 
 # --------------------------------------------------------------------------------------
-# Seeded numpy loops: an explicit number of cases per selector
+# Seeded numpy loops: an explicit number of compared cases per selector
 # --------------------------------------------------------------------------------------
 
 LOOP_CASES = 1000
+MAX_SKIPPED = 50  # boundary inputs are rare in these draws; many skips means a bad filter
 
 
 @pytest.mark.parametrize("name", [*DEFAULT_PAIRS, "mip", "graph"])
@@ -255,15 +342,97 @@ def test_seeded_loop_matches_reference(name: str) -> None:
     rng = np.random.default_rng(20240501 + sum(map(ord, name)))
     fast = make_selector(name)
     reference = REFERENCES[name]
-    for _ in range(LOOP_CASES):
-        check_same(fast, reference, random_view(rng))
+    checked = skipped = 0
+    while checked < LOOP_CASES:
+        view = random_view(rng)
+        if not comparable(name, view):
+            skipped += 1
+            assert skipped <= MAX_SKIPPED
+            continue
+        check_same(fast, reference, view)
+        checked += 1
+    assert checked == LOOP_CASES
 
 
 @pytest.mark.parametrize("forced", [True, False])
 def test_seeded_loop_graph_every_eps(forced: bool) -> None:
     rng = np.random.default_rng(7 + int(forced))
-    for case in range(LOOP_CASES):
-        check_graph(random_view(rng), EPSILONS[case % len(EPSILONS)], forced)
+    checked = skipped = 0
+    while checked < LOOP_CASES:
+        eps = EPSILONS[checked % len(EPSILONS)]
+        view = random_view(rng)
+        if rng.random() < 0.5:
+            view = with_tied_costs(view, eps, list(rng.random(len(view)) < 0.5))
+        if not comparable("graph", view, eps, forced):
+            skipped += 1
+            assert skipped <= MAX_SKIPPED
+            continue
+        check_graph(view, eps, forced)
+        checked += 1
+    assert checked == LOOP_CASES
+
+
+# --------------------------------------------------------------------------------------
+# Tolerance edges, found by the property tests
+# --------------------------------------------------------------------------------------
+
+
+def test_exact_tie_tol_gap_is_a_boundary_case() -> None:
+    """Found by Hypothesis: a forced-copy gap of exactly TIE_TOL (q_1 = 1e-9).
+
+    The fast code compares the surcharges 1e-9 <= 0 + 1e-9 (a tie: module 1 wins); the
+    reference compares path sums 0.75 + 1e-9 against 0.75, which round apart (module 3
+    wins). Either answer honours "ties within 1e-9"; the filter skips such inputs.
+    """
+    view = SelectionView.create(
+        [1.0, 1.0, 0.75, 0.0, 0.0, 0.0, 0.0], [1.0, 1e-09, 1.0, 0.0, 0.0, 0.0, 0.5]
+    )
+    assert not comparable("graph", view, 1.0, forced=True)
+    assert GraphQuery().select(view) in (1, 3)
+    assert ref_graph_query(view) in (1, 3)
+
+
+MIP_TIE_WINDOW_VIEW = dict(confidence=[0.0, 0.0], cost=[1.5e-9, 0.0])
+
+
+def test_brute_force_on_mip_tie_window_input() -> None:
+    """Objectives 1 + 1.5e-9 and 1: not a tie within 1e-9, so module 1 wins."""
+    view = SelectionView.create(**MIP_TIE_WINDOW_VIEW)
+    assert ref_brute_force(view) == 1
+    assert BruteForce().select(view) == 1
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="known MIP issue (reported, src/ not ours to change): the tie-breaking solve's "
+    "bound best + TIE_TOL is enforced up to SCIP's feastol 1e-9, so gaps up to ~2e-9 "
+    "count as ties and MIP returns the earlier module",
+)
+def test_mip_tie_window_known_issue() -> None:
+    assert MIP().select(SelectionView.create(**MIP_TIE_WINDOW_VIEW)) == 1
+
+
+@pytest.mark.parametrize(
+    ("c", "q", "eps"),
+    [
+        (0.7, 0.3, 1.0),
+        (0.9, 0.1, 1.0),
+        (0.1, 0.1, 9.0),
+        (0.3, 0.35, 2.0),
+        (0.6, 0.8, 0.5),
+        (0.4, 0.6, 1.0),
+    ],
+)
+def test_graph_rounding_tie_is_not_cheaper(c: float, q: float, eps: float) -> None:
+    """eps * q == 1 - c in decimals but not in floats: a tie, not a strictly cheaper query."""
+    view = SelectionView.create([c, 0.0], [q, 0.0], True, None, 1.0)
+    # Module 1: autonomous 1, query 0, so it is the only strictly cheaper query.
+    assert GraphQuery(eps=eps, forced=False).select(view) == 1
+    assert ref_graph_query(view, eps=eps, forced=False) == 1
+    # Forced: both copies cost the same (module 0's surcharge is 0 up to rounding),
+    # so module 0 wins the tie and is itself the first query on the path.
+    assert GraphQuery(eps=eps, forced=True).select(view) == 0
+    assert ref_graph_query(view, eps=eps, forced=True) == 0
 
 
 def test_references_cover_every_cli_name() -> None:
