@@ -174,7 +174,7 @@ class EpisodeRecord:
 
     @property
     def query_cost(self) -> float:
-        return math.fsum(q.cost for q in self.queries)
+        return sum((q.cost for q in self.queries), 0.0)  # same order as the driver
 
     @property
     def failed_attempts(self) -> int:

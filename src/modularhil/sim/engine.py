@@ -1,0 +1,149 @@
+"""The fast trial engine of the synthetic study.
+
+:class:`LogicEpisode` is the logic-gate world of :mod:`modularhil.sim.logic_world`
+kept in flat arrays and lists instead of callables and events, driven by the same
+:func:`~modularhil.driver.drive` as the real-robot loop, so its metrics equal those
+of :class:`~modularhil.recovery.RecoveryLoop` on the same trial (the tests check
+this) at a fraction of the cost. :func:`run_trials` plays many trials of one cell.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from modularhil.driver import Outcome, drive
+from modularhil.querying import QueryingAlgorithm
+from modularhil.selectors.base import ModuleSelector
+from modularhil.sim.generator import Trial, WorldSetting, sample_trial
+from modularhil.view import SelectionView
+
+METRICS = ("task_cost", "query_cost", "failed_attempts", "computation_time_s", "total_timesteps")
+"""The paper's five per-trial metrics, by their JSON/column names."""
+
+
+class LogicTrial:
+    """The static part of a trial in flat lists and arrays (built once, played often)."""
+
+    def __init__(self, trial: Trial) -> None:
+        g = trial.graph
+        n = len(g.order)
+        self.trial = trial
+        self.n = n
+        self.names = g.order
+        self.parents = [g.parent_indices(i) for i in range(n)]
+        self.state_fed = [g.takes_state(i) for i in range(n)]
+        self.is_and_list = g.is_and.tolist()
+        self.is_and = g.is_and
+        self.correct = trial.correct.tolist()
+        self.prior = g.prior_confidence
+        self.expert = g.expert_confidences
+        self.expert_list = self.expert.tolist()
+        self.cost = g.costs()
+        self.desc = [sorted(g.descendant_indices(i)) for i in range(n)]
+
+
+class LogicEpisode:
+    """One play of a trial in the logic-gate world (an :class:`~modularhil.driver.EpisodeWorld`)."""
+
+    def __init__(self, trial: Trial | LogicTrial) -> None:
+        lt = trial if isinstance(trial, LogicTrial) else LogicTrial(trial)
+        self.names = lt.names
+        self.parents = lt.parents
+        self.state_fed = lt.state_fed
+        self.is_and_list = lt.is_and_list
+        self.is_and = lt.is_and
+        self.correct = lt.correct
+        self.prior = lt.prior
+        self.expert = lt.expert
+        self.expert_list = lt.expert_list
+        self.cost = lt.cost
+        self.desc = lt.desc
+        self.noise = lt.trial.noise()
+        n = lt.n
+        self.conf = self.prior.copy()
+        self.asked = np.zeros(n, dtype=bool)
+        self.answer: list[bool | None] = [None] * n
+        self.out = [False] * n
+        self.t = 0
+        self._recompute(range(n))
+
+    def _gate(self, i: int) -> bool:
+        out = self.out
+        if self.is_and_list[i]:
+            return all(out[p] for p in self.parents[i])  # the state input is True
+        return self.state_fed[i] or any(out[p] for p in self.parents[i])
+
+    def _recompute(self, indices: Sequence[int] | range) -> None:
+        for i in indices:
+            a = self.answer[i]
+            self.out[i] = a if a is not None else (self.correct[i] and self._gate(i))
+
+    def view(self) -> SelectionView:
+        return SelectionView(
+            self.names, self.conf, self.cost, self.is_and, self.asked, self.expert, self.t
+        )
+
+    def query(self, module: int, cost: float, compute_s: float) -> None:
+        truth = self._gate(module)
+        if self.noise.random() >= self.expert_list[module]:
+            truth = not truth
+        self.answer[module] = truth
+        self.asked[module] = True
+        self.conf[module] = self.expert[module]
+        for d in self.desc[module]:
+            if self.asked[d]:
+                self.asked[d] = False
+                self.answer[d] = None
+                self.conf[d] = self.prior[d]
+        self._recompute([module, *self.desc[module]])
+        self.t += 1
+
+    def execute(self, compute_s: float) -> bool:
+        self.t += 1
+        return self.out[-1] is True  # the action module is last in topological order
+
+
+@dataclass(frozen=True, slots=True)
+class TrialResult:
+    """One trial's metrics (the paper's five) and how it ended."""
+
+    trial: int
+    outcome: Outcome
+
+    def metrics(self) -> dict[str, float]:
+        o = self.outcome
+        return {
+            "task_cost": 0.0 if o.success else 1.0,
+            "query_cost": o.query_cost,
+            "failed_attempts": float(o.failed_attempts),
+            "computation_time_s": o.computation_time_s,
+            "total_timesteps": float(o.queries + o.executions),
+        }
+
+
+def horizon_for(setting: WorldSetting) -> int:
+    """T = 2N (N counts the state)."""
+    return 2 * setting.modules
+
+
+def run_trials(
+    setting: WorldSetting,
+    selector: ModuleSelector,
+    algorithm: QueryingAlgorithm,
+    trials: int | Sequence[int],
+    seed: int = 0,
+) -> dict[str, npt.NDArray[np.float64]]:
+    """Play trials (a count, or explicit indices) of one cell; one array per metric."""
+    indices = range(trials) if isinstance(trials, int) else trials
+    horizon = horizon_for(setting)
+    cols: dict[str, list[float]] = {m: [] for m in METRICS}
+    for k in indices:
+        ep = LogicEpisode(sample_trial(setting, seed, k))
+        res = TrialResult(k, drive(ep, selector, algorithm, horizon))
+        for m, v in res.metrics().items():
+            cols[m].append(v)
+    return {m: np.asarray(v, dtype=np.float64) for m, v in cols.items()}
