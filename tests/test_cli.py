@@ -155,7 +155,7 @@ def test_bad_graph_files_give_one_clear_line(tmp_path, fname):
     p.write_text(json.dumps(BAD[fname]))
     for cmd in (["validate", p], ["select", p, "--selector", "graph"]):
         proc = subprocess.run(
-            [sys.executable, "-m", "modularhil.cli", *map(str, cmd)],
+            [sys.executable, "-m", "modularhil", *map(str, cmd)],
             capture_output=True,
             text=True,
             check=False,

@@ -45,7 +45,7 @@ out = Console(soft_wrap=True)
 err = Console(stderr=True)
 
 
-def _fail(message: str) -> typer.Exit:
+def fail(message: str) -> typer.Exit:
     err.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
     return typer.Exit(code=1)
 
@@ -54,16 +54,16 @@ def _load(path: Path) -> ModuleGraph:
     try:
         return load_graph(path)
     except GraphError as e:
-        raise _fail(str(e)) from None
+        raise fail(str(e)) from None
 
 
 def _selector(name: str, eps: float) -> ModuleSelector:
     if name not in SELECTORS:
-        raise _fail(f"unknown selector {name!r} (choose from {', '.join(SELECTORS)})")
+        raise fail(f"unknown selector {name!r} (choose from {', '.join(SELECTORS)})")
     try:
         return GraphQuery(eps=eps) if name == "graph" else make_selector(name)
     except ValueError as e:
-        raise _fail(str(e)) from None
+        raise fail(str(e)) from None
 
 
 def _num(x: float) -> float | None:
@@ -104,7 +104,7 @@ def select(
     names = [n.strip() for n in queried.split(",") if n.strip()]
     for n in names:
         if n not in g:
-            raise _fail(f"--queried: no module {n!r} (modules: {', '.join(g.order)})")
+            raise fail(f"--queried: no module {n!r} (modules: {', '.join(g.order)})")
     view = SelectionView.from_graph(g, asked=names, t=t)
     chosen = sel.select_name(view)
     objective = sel.objective(view)
@@ -209,14 +209,14 @@ def demo(
     """
     g = _load(graph_file) if graph_file is not None else _default_graph()
     if algorithm not in ALGORITHMS:
-        raise _fail(f"unknown algorithm {algorithm!r} (choose from {', '.join(ALGORITHMS)})")
+        raise fail(f"unknown algorithm {algorithm!r} (choose from {', '.join(ALGORITHMS)})")
     if trials < 0:
-        raise _fail("--trials must be >= 0")
+        raise fail("--trials must be >= 0")
     sel = _selector(selector, eps)
     try:
         make_algorithm(algorithm, tau=tau, lam=lam)
     except ValueError as e:
-        raise _fail(str(e)) from None
+        raise fail(str(e)) from None
     writer = JsonlEventWriter(events) if events is not None else None
     try:
         record, world = _episode(g, sel, algorithm, tau, lam, seed, writer)
@@ -298,5 +298,5 @@ def main() -> None:
         sys.exit(130)
 
 
-if __name__ == "__main__":  # pragma: no cover
-    main()
+# The synthetic-study commands register themselves on ``app``.
+from modularhil import cli_experiments  # noqa: E402, F401

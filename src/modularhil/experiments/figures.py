@@ -15,15 +15,15 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import pandas as pd  # noqa: E402
-from matplotlib.axes import Axes  # noqa: E402
+import matplotlib.pyplot as plt
+import pandas as pd
+from matplotlib.axes import Axes
 
-from modularhil.experiments.cells import METHOD_COLUMNS, WORLD_COLUMNS, WORLD_FIELDS  # noqa: E402
-from modularhil.experiments.grids import FIG4, FIGURES, FigureSpec, Row  # noqa: E402
-from modularhil.experiments.methods import ALGORITHM_LABELS, SELECTOR_LABELS, Method  # noqa: E402
-from modularhil.sim.engine import METRICS  # noqa: E402
-from modularhil.sim.generator import WorldSetting  # noqa: E402
+from modularhil.experiments.cells import METHOD_COLUMNS, WORLD_COLUMNS, WORLD_FIELDS
+from modularhil.experiments.grids import FIG4, FIGURES, FigureSpec, Row
+from modularhil.experiments.methods import ALGORITHM_LABELS, SELECTOR_LABELS, Method
+from modularhil.sim.engine import METRICS
+from modularhil.sim.generator import WorldSetting
 
 METRIC_LABELS = {
     "query_cost": "Query Cost",

@@ -1,0 +1,5 @@
+"""``python -m modularhil`` is the ``modularhil`` command."""
+
+from modularhil.cli import main
+
+main()

@@ -1,0 +1,122 @@
+"""``modularhil simulate``, ``reproduce`` and ``recommend`` (the synthetic study)."""
+
+from __future__ import annotations
+
+import json
+import time
+from typing import Annotated, Any
+
+import typer
+
+from modularhil.cli import app, fail, out
+from modularhil.querying import ALGORITHMS
+from modularhil.selectors import SELECTORS
+from modularhil.sim.engine import METRICS, run_trials
+from modularhil.sim.generator import STRUCTURES, WorldSetting
+from modularhil.sim.statistics import describe_all
+
+METRIC_TITLES = {
+    "task_cost": "Task Cost",
+    "query_cost": "Query Cost",
+    "failed_attempts": "Failed Attempts",
+    "computation_time_s": "Computation Time (s)",
+    "total_timesteps": "Total Timesteps",
+}
+
+
+def parse_confidences(text: str) -> tuple[float, float]:
+    try:
+        high, low = (float(x) for x in text.split(","))
+    except ValueError:
+        raise fail(f"--confidences must be HIGH,LOW (e.g. 1.0,0.1), got {text!r}") from None
+    return high, low
+
+
+def _need_experiments() -> None:
+    try:
+        import matplotlib  # noqa: F401
+        import pandas  # noqa: F401
+        import pyarrow  # noqa: F401
+    except ImportError as e:
+        raise fail(
+            f"this command needs the experiments extra ({e.name} is missing): "
+            "pip install 'modularhil[experiments]'"
+        ) from None
+
+
+@app.command()
+def simulate(
+    selector: Annotated[
+        str, typer.Option(help=f"Module selector: {', '.join(SELECTORS)}.")
+    ] = "graph",
+    algorithm: Annotated[
+        str, typer.Option(help=f"Querying algorithm: {', '.join(ALGORITHMS)}.")
+    ] = "quc-wa",
+    modules: Annotated[int, typer.Option(help="Number of modules N (counts the state).")] = 10,
+    structure: Annotated[
+        str, typer.Option(help=f"Redundancy: {', '.join(STRUCTURES)}.")
+    ] = "all-and",
+    confidences: Annotated[str, typer.Option(help="HIGH,LOW module confidences.")] = "1.0,0.1",
+    low: Annotated[int, typer.Option(help="Number of low-confidence modules k.")] = 3,
+    query_cost: Annotated[float, typer.Option(help="Nominal query cost Q.")] = 0.32,
+    beta: Annotated[
+        float, typer.Option(help="Query-cost spread: q ~ U[(1-beta)Q, (1+beta)Q].")
+    ] = 0.0,
+    expert: Annotated[float, typer.Option(help="Expert confidence c_expert.")] = 1.0,
+    tau: Annotated[float, typer.Option(help="Query-until-Confident threshold tau.")] = 0.5,
+    lam: Annotated[float, typer.Option("--lambda", help="Workload-aware scale lambda.")] = 1.0,
+    eps: Annotated[float, typer.Option(help="GraphQuery's epsilon.")] = 1.0,
+    trials: Annotated[int, typer.Option(help="Number of trials.")] = 100,
+    seed: Annotated[
+        int, typer.Option(help="Seed (trials depend only on seed, setting, index).")
+    ] = 0,
+    as_json: Annotated[bool, typer.Option("--json", help="Print a JSON object.")] = False,
+) -> None:
+    """Simulate one setting of the synthetic study and summarise the five metrics."""
+    from modularhil.experiments.methods import Method
+
+    high, lo = parse_confidences(confidences)
+    if trials < 1:
+        raise fail("--trials must be >= 1")
+    try:
+        world = WorldSetting(modules, structure, high, lo, low, query_cost, beta, expert)
+        method = Method(selector, algorithm, tau, lam, eps)
+        sel, alg = method.build()
+    except ValueError as e:
+        raise fail(str(e)) from None
+    tic = time.perf_counter()
+    cols = run_trials(world, sel, alg, trials, seed)
+    wall = time.perf_counter() - tic
+    stats = describe_all(cols)
+    setting: dict[str, Any] = {
+        "selector": selector,
+        "algorithm": algorithm,
+        "modules": modules,
+        "structure": structure,
+        "confidences": [high, lo],
+        "low": low,
+        "query_cost": query_cost,
+        "beta": beta,
+        "expert": expert,
+        "tau": tau,
+        "lambda": lam,
+        "eps": eps,
+        "seed": seed,
+    }
+    if as_json:
+        typer.echo(json.dumps({"setting": setting, "metrics": stats, "trials": trials}, indent=2))
+        return
+    from rich.table import Table
+
+    table = Table(
+        title=f"{method.label}: N={modules}, {structure}, ({high:g}, {lo:g}), "
+        f"Q={query_cost:g}, beta={beta:g}, c_expert={expert:g}; {trials} trials"
+    )
+    for col in ("metric", "mean", "median", "q1", "q3"):
+        table.add_column(col, justify="left" if col == "metric" else "right")
+    for m in METRICS:
+        s = stats[m]
+        fmt = "{:.3g}" if m == "computation_time_s" else "{:.3f}"
+        table.add_row(METRIC_TITLES[m], *(fmt.format(s[k]) for k in ("mean", "median", "q1", "q3")))
+    out.print(table)
+    out.print(f"{trials} trials in {wall:.2f} s (seed {seed})", highlight=False)
