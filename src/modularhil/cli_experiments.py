@@ -4,16 +4,19 @@ from __future__ import annotations
 
 import json
 import time
+from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
-from modularhil.cli import app, fail, out
+from modularhil.cli import app, err, fail, out
 from modularhil.querying import ALGORITHMS
 from modularhil.selectors import SELECTORS
 from modularhil.sim.engine import METRICS, run_trials
 from modularhil.sim.generator import STRUCTURES, WorldSetting
 from modularhil.sim.statistics import describe_all
+
+DEFAULT_OUT = Path("out/reproduce")
 
 METRIC_TITLES = {
     "task_cost": "Task Cost",
@@ -120,3 +123,75 @@ def simulate(
         table.add_row(METRIC_TITLES[m], *(fmt.format(s[k]) for k in ("mean", "median", "q1", "q3")))
     out.print(table)
     out.print(f"{trials} trials in {wall:.2f} s (seed {seed})", highlight=False)
+
+
+@app.command()
+def reproduce(
+    out_dir: Annotated[
+        Path, typer.Option("--out", help="Output folder (resumed if it exists).")
+    ] = DEFAULT_OUT,
+    trials: Annotated[int, typer.Option(help="Trials per cell.")] = 100,
+    only: Annotated[
+        list[str] | None,
+        typer.Option(
+            help="Only this figure (repeatable): fig4, num-modules, structure, confidence, "
+            "query-cost, expert, heterogeneity."
+        ),
+    ] = None,
+    seed: Annotated[int, typer.Option(help="Seed of every trial.")] = 0,
+    executor: Annotated[str, typer.Option(help="local (worker processes) or dask.")] = "local",
+    scheduler: Annotated[
+        str | None, typer.Option(help="Dask scheduler address for --executor dask.")
+    ] = None,
+    workers: Annotated[
+        int | None, typer.Option(help="Local worker processes (default: all cores).")
+    ] = None,
+) -> None:
+    """Run the paper's synthetic study: every figure's grid, the figures and report.md.
+
+    Each finished cell is written at once; rerunning with the same --out, --trials
+    and --seed resumes an interrupted run without recomputing finished cells.
+    """
+    _need_experiments()
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+
+    from modularhil.experiments.reproduce import figure_names
+    from modularhil.experiments.reproduce import reproduce as run
+
+    if trials < 1:
+        raise fail("--trials must be >= 1")
+    if workers is not None and workers < 1:
+        raise fail("--workers must be >= 1")
+    try:
+        figure_names(only)
+    except ValueError as e:
+        raise fail(str(e)) from None
+    if executor not in ("local", "dask"):
+        raise fail(f"unknown executor {executor!r} (choose from local, dask)")
+    if executor == "dask" and not scheduler:
+        raise fail("--executor dask needs --scheduler ADDRESS")
+    with Progress(
+        "[progress.description]{task.description}",
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=err,
+    ) as bar:
+        task = bar.add_task("cells", total=None)
+        result = run(
+            out_dir,
+            trials=trials,
+            seed=seed,
+            only=only,
+            executor=executor,
+            workers=workers,
+            scheduler=scheduler,
+            progress=lambda k: bar.advance(task, k),
+            total=lambda k: bar.update(task, total=k),
+        )
+    out.print(
+        f"{result.cells} cells x {trials} trials in {result.grid_wall_s:.1f} s -> {result.out}\n"
+        f"trials: {result.out / 'trials.parquet'}\nsummary: {result.out / 'summary.csv'}\n"
+        f"figures: {', '.join(p.name for p in result.figures)}\nreport: {result.report}",
+        highlight=False,
+    )

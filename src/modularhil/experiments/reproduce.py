@@ -1,0 +1,89 @@
+"""``modularhil reproduce``: every grid of the paper's figures, then figures and report.
+
+Writes under ``out``: ``cells/`` (one Parquet file per cell, the resume points),
+``trials.parquet`` (every trial), ``summary.csv`` (mean, median, quartiles per cell
+and metric), each figure as PNG and PDF, and ``report.md``.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+
+from modularhil.experiments.figures import Summary, draw_all
+from modularhil.experiments.grids import FIGURE_NAMES, cells_for
+from modularhil.experiments.report import build_report
+from modularhil.experiments.runner import Progress, run_cells
+from modularhil.experiments.store import summarise, write_atomic_csv, write_atomic_parquet
+
+
+@dataclass(frozen=True)
+class Reproduction:
+    out: Path
+    cells: int
+    trials: int
+    grid_wall_s: float
+    figures: list[Path]
+    report: Path
+
+
+def figure_names(only: list[str] | None) -> tuple[str, ...]:
+    names = tuple(dict.fromkeys(only)) if only else FIGURE_NAMES
+    for n in names:
+        if n not in FIGURE_NAMES:
+            raise ValueError(f"unknown figure {n!r} (choose from {', '.join(FIGURE_NAMES)})")
+    return names
+
+
+def _draw_one(summary: pd.DataFrame, out: Path, name: str, trials: int) -> list[Path]:
+    return draw_all(summary, out, (name,), trials)
+
+
+def reproduce(
+    out: Path,
+    trials: int = 100,
+    seed: int = 0,
+    only: list[str] | None = None,
+    executor: str = "local",
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: Progress | None = None,
+    total: Callable[[int], None] | None = None,
+) -> Reproduction:
+    """Run (or resume) the grids of the named figures (default: all) and write everything.
+
+    ``total`` is told the number of cells first; ``progress`` is told as cells finish.
+    """
+    names = figure_names(only)
+    cells = cells_for(names)
+    if total is not None:
+        total(len(cells))
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    tic = time.perf_counter()
+    trials_df = run_cells(cells, trials, seed, out, executor, workers, scheduler, progress)
+    wall = time.perf_counter() - tic
+    write_atomic_parquet(trials_df, out / "trials.parquet")
+    summary = summarise(trials_df)
+    write_atomic_csv(summary, out / "summary.csv")
+    n = workers or os.cpu_count() or 1
+    figures: list[Path] = []
+    if n > 1 and len(names) > 1:
+        with ProcessPoolExecutor(max_workers=min(n, len(names))) as pool:
+            jobs = [pool.submit(_draw_one, summary, out, nm, trials) for nm in names]
+            for job in jobs:
+                figures += job.result()
+    else:
+        figures = draw_all(summary, out, names, trials)
+    report = out / "report.md"
+    text = build_report(Summary(summary), trials, seed, wall, list(names))
+    tmp = report.with_name("report.md.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    tmp.replace(report)
+    return Reproduction(out, len(cells), trials, wall, figures, report)
