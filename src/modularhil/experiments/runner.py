@@ -57,6 +57,8 @@ def run_cells(
     if executor not in EXECUTORS:
         raise ValueError(f"unknown executor {executor!r} (choose from {', '.join(EXECUTORS)})")
     out_dir = Path(out_dir)
+    for stale in (out_dir / "cells").glob("*.tmp*"):  # torn writes of a killed run
+        stale.unlink(missing_ok=True)
     cells = list(dict.fromkeys(cells))
     todo = [c for c in cells if not cell_path(out_dir, c, trials, seed).exists()]
     if progress is not None and len(todo) < len(cells):
