@@ -4,7 +4,6 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -17,17 +16,30 @@ from modularhil.experiments.runner import run_cells
 from modularhil.sim.generator import WorldSetting
 
 runner = CliRunner()
-KEY = ["modules", "structure", "c_high", "c_low", "nominal_query_cost", "beta", "expert",
-       "selector", "algorithm", "trial"]
+KEY = [
+    "modules",
+    "structure",
+    "c_high",
+    "c_low",
+    "nominal_query_cost",
+    "beta",
+    "expert",
+    "selector",
+    "algorithm",
+    "trial",
+]
 
 
 def comparable(df):
     return df.drop(columns=["computation_time_s"]).sort_values(KEY).reset_index(drop=True)
 
 
-CELLS = [(WorldSetting(modules=m, structure=s, c_high=0.8, c_low=0.3, expert=0.8), Method(sel, alg))
-         for m in (5, 12) for s in ("all-and", "or-then-and")
-         for sel, alg in (("graph", "quc-wa"), ("confidence", "quc"), ("topo", "execute-first"))]
+CELLS = [
+    (WorldSetting(modules=m, structure=s, c_high=0.8, c_low=0.3, expert=0.8), Method(sel, alg))
+    for m in (5, 12)
+    for s in ("all-and", "or-then-and")
+    for sel, alg in (("graph", "quc-wa"), ("confidence", "quc"), ("topo", "execute-first"))
+]
 
 
 def test_results_do_not_depend_on_workers_or_runs(tmp_path):
@@ -43,8 +55,9 @@ def test_results_do_not_depend_on_workers_or_runs(tmp_path):
 
 def test_dask_local_cluster_gives_identical_results(tmp_path):
     distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
-                                  dashboard_address=None) as cluster:
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None
+    ) as cluster:
         via_dask = run_cells(CELLS, 10, 0, tmp_path / "dask", executor="dask", scheduler=cluster)
     local = run_cells(CELLS, 10, 0, tmp_path / "local", workers=2)
     pd.testing.assert_frame_equal(comparable(via_dask), comparable(local))
@@ -63,8 +76,20 @@ def test_rerun_reuses_finished_cells(tmp_path):
 
 def test_killed_reproduce_resumes_without_recomputing(tmp_path):
     out = tmp_path / "rep"
-    cmd = [sys.executable, "-m", "modularhil", "reproduce", "--out", str(out), "--only", "structure",
-           "--trials", "30", "--workers", "1"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "modularhil",
+        "reproduce",
+        "--out",
+        str(out),
+        "--only",
+        "structure",
+        "--trials",
+        "30",
+        "--workers",
+        "1",
+    ]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     cells = out / "cells"
     deadline = time.time() + 120
@@ -87,14 +112,30 @@ def test_killed_reproduce_resumes_without_recomputing(tmp_path):
 
 
 def test_reproduce_writes_figures_summary_and_report(tmp_path):
-    r = runner.invoke(app, ["reproduce", "--out", str(tmp_path), "--only", "query-cost",
-                            "--only", "expert", "--trials", "10", "--workers", "1"])
+    r = runner.invoke(
+        app,
+        [
+            "reproduce",
+            "--out",
+            str(tmp_path),
+            "--only",
+            "query-cost",
+            "--only",
+            "expert",
+            "--trials",
+            "10",
+            "--workers",
+            "1",
+        ],
+    )
     assert r.exit_code == 0, r.output
     for name in ("query-cost", "expert"):
         assert (tmp_path / f"{name}.png").stat().st_size > 10_000
         assert (tmp_path / f"{name}.pdf").exists()
     summary = pd.read_csv(tmp_path / "summary.csv")
-    assert {"task_cost_mean", "query_cost_median", "total_timesteps_q1", "trials"} <= set(summary.columns)
+    assert {"task_cost_mean", "query_cost_median", "total_timesteps_q1", "trials"} <= set(
+        summary.columns
+    )
     assert (summary["trials"] == 10).all()
     report = (tmp_path / "report.md").read_text()
     assert "## Query cost" in report and "## Expert confidence" in report
@@ -107,8 +148,15 @@ def test_reproduce_rejects_unknown_figure(tmp_path):
 
 
 def test_every_figure_is_known():
-    assert set(FIGURE_NAMES) == {"fig4", "num-modules", "structure", "confidence", "query-cost",
-                                 "expert", "heterogeneity"}
+    assert set(FIGURE_NAMES) == {
+        "fig4",
+        "num-modules",
+        "structure",
+        "confidence",
+        "query-cost",
+        "expert",
+        "heterogeneity",
+    }
     assert len(cells_for()) == len(set(cells_for()))
 
 
@@ -118,7 +166,13 @@ def test_simulate_json_paper_defaults():
     d = json.loads(r.output)
     assert d["trials"] == 100
     m = d["metrics"]
-    assert set(m) == {"task_cost", "query_cost", "failed_attempts", "computation_time_s", "total_timesteps"}
+    assert set(m) == {
+        "task_cost",
+        "query_cost",
+        "failed_attempts",
+        "computation_time_s",
+        "total_timesteps",
+    }
     assert m["task_cost"]["mean"] == 0 and m["query_cost"]["median"] == pytest.approx(0.96)
     assert m["failed_attempts"]["median"] == 0 and m["total_timesteps"]["median"] == 4
     assert d["setting"]["modules"] == 10 and d["setting"]["confidences"] == [1.0, 0.1]
@@ -128,14 +182,33 @@ def test_simulate_json_paper_defaults():
 
 
 def test_simulate_is_deterministic_and_validates():
-    args = ["simulate", "--structure", "and-then-or", "--confidences", "0.8,0.3", "--expert", "0.8",
-            "--beta", "0.4", "--trials", "30", "--seed", "9", "--json"]
+    args = [
+        "simulate",
+        "--structure",
+        "and-then-or",
+        "--confidences",
+        "0.8,0.3",
+        "--expert",
+        "0.8",
+        "--beta",
+        "0.4",
+        "--trials",
+        "30",
+        "--seed",
+        "9",
+        "--json",
+    ]
     a, b = (json.loads(runner.invoke(app, args).output) for _ in range(2))
     for d in (a, b):
         d["metrics"].pop("computation_time_s")
     assert a == b
-    for bad in (["--structure", "ring"], ["--confidences", "high"], ["--selector", "x"],
-                ["--trials", "0"], ["--expert", "1.5"]):
+    for bad in (
+        ["--structure", "ring"],
+        ["--confidences", "high"],
+        ["--selector", "x"],
+        ["--trials", "0"],
+        ["--expert", "1.5"],
+    ):
         r = runner.invoke(app, ["simulate", *bad])
         assert r.exit_code == 1, bad
     assert runner.invoke(app, ["simulate", "--help"]).exit_code == 0

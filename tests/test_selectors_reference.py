@@ -125,6 +125,44 @@ def graph_cases(draw: Any) -> tuple[SelectionView, float]:
     return view, eps
 
 
+SCORES = {
+    "brute-force": ref_brute_force_scores,
+    "mip": ref_brute_force_scores,
+    "binary-tree": ref_binary_tree_leaf_costs,
+}
+"""Per-candidate objective of the reference, for the selectors that minimise one."""
+
+
+def with_tied_objectives(view: SelectionView, name: str, tied: list[bool]) -> SelectionView:
+    """The view with costs making the ``tied`` candidates' objectives equal in decimals.
+
+    With T_i = objective_i - q_i (the task term), q_i becomes round(max T - T_i, 12), so
+    every tied candidate scores max T up to float rounding: a tie that the fast closed
+    forms and the reference must both break to the earliest module.
+    """
+    scores = SCORES[name](view)
+    task = {i: score - float(view.cost[i]) for i, score in scores.items()}
+    if not task:
+        return view
+    top = max(task.values())
+    cost = [
+        round(top - task[i], 12) if tied[i] and i in task else float(q)
+        for i, q in enumerate(view.cost)
+    ]
+    return SelectionView.create(
+        view.confidence, cost, view.is_and, view.asked, view.expert_confidence
+    )
+
+
+@st.composite
+def objective_cases(draw: Any, name: str) -> SelectionView:
+    """A view, half the time with some candidates' objectives tied by construction."""
+    view = draw(views())
+    if draw(st.booleans()):
+        view = with_tied_objectives(view, name, _mask(draw, len(view)))
+    return view
+
+
 # --------------------------------------------------------------------------------------
 # Random views: seeded numpy
 # --------------------------------------------------------------------------------------
@@ -188,10 +226,6 @@ rule: fast and reference sum the same numbers in different orders, so a gap of e
 TIE_TOL (Hypothesis likes the literal 1e-9) can be a tie in one and not in the other.
 Such inputs are skipped, not compared; everywhere else the answers must be identical."""
 
-MIP_WINDOW = 3e-9
-"""MIP accepts objective gaps up to about 2e-9 as ties (see test_mip_tie_window_known_issue);
-the MIP property tests skip gaps in (TIE_TOL, MIP_WINDOW]."""
-
 
 def gaps(values: list[float]) -> list[float]:
     """Each value's distance above the minimum."""
@@ -214,11 +248,9 @@ def graph_savings(view: SelectionView, eps: float) -> list[float]:
 
 
 def comparable(name: str, view: SelectionView, eps: float = 1.0, forced: bool = True) -> bool:
-    """False when the input sits on a tolerance boundary (see BOUNDARY and MIP_WINDOW)."""
+    """False when the input sits on a tolerance boundary (see BOUNDARY)."""
     if name in ("brute-force", "mip"):
         scores = list(ref_brute_force_scores(view).values())
-        if name == "mip" and any(TIE_TOL - BOUNDARY < g <= MIP_WINDOW for g in gaps(scores)):
-            return False
         return not near_tie_boundary(scores)
     if name == "binary-tree":
         return not near_tie_boundary(list(ref_binary_tree_leaf_costs(view).values()))
@@ -283,7 +315,7 @@ def test_confidence_matches_reference(view: SelectionView) -> None:
 
 
 @settings(max_examples=1000, deadline=None)
-@given(views())
+@given(objective_cases("brute-force"))
 def test_brute_force_matches_reference(view: SelectionView) -> None:
     check_objective(BruteForce().objective(view), ref_brute_force_scores(view), view)
     assume(comparable("brute-force", view))
@@ -291,7 +323,7 @@ def test_brute_force_matches_reference(view: SelectionView) -> None:
 
 
 @settings(max_examples=1000, deadline=None)
-@given(views())
+@given(objective_cases("binary-tree"))
 def test_binary_tree_matches_reference(view: SelectionView) -> None:
     check_objective(BinaryTreeQuery().objective(view), ref_binary_tree_leaf_costs(view), view)
     assume(comparable("binary-tree", view))
@@ -315,7 +347,7 @@ def test_graph_not_forced_matches_reference(case: tuple[SelectionView, float]) -
 
 
 @settings(max_examples=150, deadline=None)
-@given(views())
+@given(objective_cases("mip"))
 def test_mip_matches_brute_force_reference(view: SelectionView) -> None:
     assume(comparable("mip", view))
     check_same(MIP(), ref_brute_force, view)
@@ -345,6 +377,8 @@ def test_seeded_loop_matches_reference(name: str) -> None:
     checked = skipped = 0
     while checked < LOOP_CASES:
         view = random_view(rng)
+        if name in SCORES and rng.random() < 0.5:
+            view = with_tied_objectives(view, name, list(_np_mask(rng, len(view))))
         if not comparable(name, view):
             skipped += 1
             assert skipped <= MAX_SKIPPED
@@ -402,13 +436,8 @@ def test_brute_force_on_mip_tie_window_input() -> None:
     assert BruteForce().select(view) == 1
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known MIP issue (reported, src/ not ours to change): the tie-breaking solve's "
-    "bound best + TIE_TOL is enforced up to SCIP's feastol 1e-9, so gaps up to ~2e-9 "
-    "count as ties and MIP returns the earlier module",
-)
-def test_mip_tie_window_known_issue() -> None:
+def test_mip_just_outside_the_tie_window() -> None:
+    """SCIP enforces the tie bound only up to its feastol; MIP must still check exactly."""
     assert MIP().select(SelectionView.create(**MIP_TIE_WINDOW_VIEW)) == 1
 
 

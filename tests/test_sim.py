@@ -99,13 +99,18 @@ def test_fast_engine_equals_the_recovery_loop(structure):
             for alg in ("quc", "quc-wa", "execute-first", "query-then-execute", "query-for-all"):
                 tr = sample_trial(s, 1, k)
                 o = drive(LogicEpisode(tr), make_selector(sel), make_algorithm(alg), 18)
-                w = LogicWorld(tr.graph, dict(zip(tr.graph.order, tr.correct.tolist(), strict=True)), tr.noise())
-                rec = RecoveryLoop(tr.graph, w.policies(), make_selector(sel), make_algorithm(alg), horizon=18).run(True, w, w)
+                w = LogicWorld(
+                    tr.graph,
+                    dict(zip(tr.graph.order, tr.correct.tolist(), strict=True)),
+                    tr.noise(),
+                )
+                rec = RecoveryLoop(
+                    tr.graph, w.policies(), make_selector(sel), make_algorithm(alg), horizon=18
+                ).run(True, w, w)
                 assert rec.success == o.success
                 assert rec.query_cost == o.query_cost
                 assert rec.failed_attempts == o.failed_attempts
                 assert rec.total_timesteps == o.queries + o.executions
-                assert [q.module for q in rec.queries] is not None
 
 
 def test_paper_default_numbers():

@@ -50,7 +50,8 @@ def fail(message: str) -> typer.Exit:
     return typer.Exit(code=1)
 
 
-def _load(path: Path) -> ModuleGraph:
+def load_or_fail(path: Path) -> ModuleGraph:
+    """Load a graph file, or exit with one error line."""
     try:
         return load_graph(path)
     except GraphError as e:
@@ -75,7 +76,7 @@ def validate(
     graph_file: Annotated[Path, typer.Argument(help="Module-graph file (.json, .yaml, .yml).")],
 ) -> None:
     """Check a module-graph file; print its topological order or one error line."""
-    g = _load(graph_file)
+    g = load_or_fail(graph_file)
     out.print(
         f"ok: {len(g)} modules, action {g.action!r}, expert confidence {g.expert_confidence:g}\n"
         f"topological order: {' -> '.join(g.order)}",
@@ -99,7 +100,7 @@ def select(
     as_json: Annotated[bool, typer.Option("--json", help="Print a JSON object.")] = False,
 ) -> None:
     """Which module would be asked now, and the objective values behind the choice."""
-    g = _load(graph_file)
+    g = load_or_fail(graph_file)
     sel = _selector(selector, eps)
     names = [n.strip() for n in queried.split(",") if n.strip()]
     for n in names:
@@ -207,7 +208,7 @@ def demo(
     each query with the module's correct output, and an execution succeeds when
     the action is True. Then every selector is compared on ``--trials`` episodes.
     """
-    g = _load(graph_file) if graph_file is not None else _default_graph()
+    g = load_or_fail(graph_file) if graph_file is not None else _default_graph()
     if algorithm not in ALGORITHMS:
         raise fail(f"unknown algorithm {algorithm!r} (choose from {', '.join(ALGORITHMS)})")
     if trials < 0:

@@ -195,3 +195,119 @@ def reproduce(
         f"figures: {', '.join(p.name for p in result.figures)}\nreport: {result.report}",
         highlight=False,
     )
+
+
+@app.command()
+def recommend(
+    graph_file: Annotated[
+        Path | None,
+        typer.Option("--graph", help="Describe the system by its module-graph file."),
+    ] = None,
+    modules: Annotated[int, typer.Option(help="Number of modules N (counts the state).")] = 10,
+    structure: Annotated[
+        str, typer.Option(help=f"Redundancy: {', '.join(STRUCTURES)}.")
+    ] = "all-and",
+    confidences: Annotated[str, typer.Option(help="HIGH,LOW module confidences.")] = "1.0,0.1",
+    low: Annotated[int, typer.Option(help="Number of low-confidence modules k.")] = 3,
+    query_cost: Annotated[float, typer.Option(help="Typical query cost Q.")] = 0.32,
+    beta: Annotated[float, typer.Option(help="Query-cost spread beta.")] = 0.0,
+    expert: Annotated[float, typer.Option(help="Expert confidence c_expert.")] = 1.0,
+    metric: Annotated[
+        str,
+        typer.Option(
+            help="The metric that matters most: task_cost, total_timesteps, query_cost, "
+            "failed_attempts or computation_time_s (the rest keep the default order)."
+        ),
+    ] = "task_cost",
+    trials: Annotated[int, typer.Option(help="Trials per candidate and setting.")] = 100,
+    seed: Annotated[int, typer.Option(help="Seed.")] = 0,
+    as_json: Annotated[bool, typer.Option("--json", help="Print a JSON object.")] = False,
+) -> None:
+    """Recommend a module selector and querying algorithm for a system.
+
+    Simulates the closest synthetic setting for every selector/algorithm pair, ranks
+    them by the metric order (ties within sampling error), breaks ties by robustness
+    at neighbouring settings and then by Computation Time, as the paper does for its
+    feeding system.
+    """
+    from modularhil.experiments.recommend import (
+        DEFAULT_ORDER,
+        RANKABLE,
+        paper_note,
+        world_from_graph,
+    )
+    from modularhil.experiments.recommend import recommend as run
+
+    if metric not in RANKABLE:
+        raise fail(f"unknown metric {metric!r} (choose from {', '.join(RANKABLE)})")
+    if trials < 2:
+        raise fail("--trials must be >= 2 (sampling error needs two)")
+    try:
+        if graph_file is not None:
+            from modularhil.cli import load_or_fail
+
+            world = world_from_graph(load_or_fail(graph_file))
+        else:
+            high, lo = parse_confidences(confidences)
+            world = WorldSetting(modules, structure, high, lo, low, query_cost, beta, expert)
+    except ValueError as e:
+        raise fail(str(e)) from None
+    order = (metric, *[m for m in DEFAULT_ORDER if m != metric])
+    with err.status(f"simulating 30 candidates x {trials} trials..."):
+        rec = run(world, order, trials, seed)
+    note = paper_note(rec)
+    if as_json:
+        payload = {
+            "setting": {k: getattr(world, k) for k in world.__dataclass_fields__},
+            "order": list(order),
+            "recommended": {"selector": rec.chosen.selector, "algorithm": rec.chosen.algorithm},
+            "tied": rec.tied,
+            "steps": rec.steps,
+            "note": note,
+            "ranking": [
+                {
+                    "selector": r.method.selector,
+                    "algorithm": r.method.algorithm,
+                    "mean": r.mean,
+                    "median": r.median,
+                }
+                for r in rec.table
+            ],
+        }
+        typer.echo(json.dumps(payload, indent=2))
+        return
+    from rich.table import Table
+
+    w = world
+    table = Table(
+        title=f"N={w.modules}, {w.structure}, ({w.c_high:g}, {w.c_low:g}) x{w.low}, "
+        f"Q={w.query_cost:g}, beta={w.beta:g}, c_expert={w.expert:g}; {trials} trials"
+    )
+    for col in (
+        "rank",
+        "selector + algorithm",
+        "task cost",
+        "timesteps",
+        "query cost",
+        "failed",
+        "compute ms",
+    ):
+        table.add_column(col, justify="left" if col == "selector + algorithm" else "right")
+    for i, r in enumerate(rec.table[:12], 1):
+        mark = " <- recommended" if r.method == rec.chosen else ""
+        table.add_row(
+            str(i),
+            r.method.label + mark,
+            f"{r.mean['task_cost']:.2f}",
+            f"{r.mean['total_timesteps']:.2f}",
+            f"{r.mean['query_cost']:.2f}",
+            f"{r.mean['failed_attempts']:.2f}",
+            f"{1e3 * r.median['computation_time_s']:.3f}",
+        )
+    out.print(table)
+    out.print("(means; ranked by " + " > ".join(order) + ")", highlight=False)
+    out.print(f"recommended: [bold]{rec.chosen.label}[/]", highlight=False)
+    for step in rec.steps:
+        out.print(f"  - {step}", highlight=False)
+    if note:
+        out.print(f"note: {note}", highlight=False)

@@ -34,12 +34,14 @@ TIE_TOL = 1e-9
 
 def earliest_min(values: FloatArray, mask: BoolArray, tol: float = TIE_TOL) -> int | None:
     """Index of the smallest value among ``mask`` (ties within ``tol``: the earliest)."""
-    idx = np.flatnonzero(mask)
-    if idx.size == 0:
-        return None
-    v = values[idx]
-    best = v.min()
-    return int(idx[np.flatnonzero(v <= best + tol)[0]])
+    v = np.where(mask, values, np.inf)
+    i = int(v.argmin())
+    if not mask[i]:
+        return None  # nothing in the mask
+    best = v[i]
+    if best == np.inf:
+        return i  # every candidate is infinitely expensive: the earliest
+    return int((v <= best + tol).argmax())
 
 
 class ModuleSelector(ABC):

@@ -11,16 +11,28 @@ why this closed form is evaluated afresh each time.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from modularhil.selectors.base import FloatArray, ModuleSelector, earliest_min, masked
-from modularhil.selectors.closed_forms import product_excluding_each
+from modularhil.selectors.closed_forms import SAFE_PRODUCT, product_excluding_each
 from modularhil.view import SelectionView
 
 
 def binary_tree_path_costs(view: SelectionView) -> FloatArray:
-    """Cost of the root-to-leaf path that queries module i, for every i."""
-    _, without = product_excluding_each(view.confidence, np.ones(len(view), dtype=bool))
+    """Cost of the root-to-leaf path that queries module i, for every i.
+
+    prod_{j != i} c_j is P / c_i with P the product in log space; zeros or an
+    underflowing P take the exact per-term path.
+    """
+    c = view.confidence
+    if c.min() > 0.0:
+        p = math.exp(float(np.log(c).sum()))
+        if p >= SAFE_PRODUCT:
+            fast: FloatArray = view.cost - p / c + 1.0
+            return fast
+    _, without = product_excluding_each(c, np.ones(len(view), dtype=bool))
     out: FloatArray = view.cost + (1.0 - without)
     return out
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import numpy.typing as npt
 
@@ -43,7 +45,31 @@ def p3_with_each_answered(view: SelectionView) -> FloatArray:
     return out
 
 
+SAFE_PRODUCT = 1e-290
+"""Below this the product is recomputed exactly in log space, one term at a time."""
+
+
 def brute_force_objective(view: SelectionView) -> FloatArray:
-    """q_i + P3 with i answered, for every module (BruteForce's and MIP's objective)."""
-    out: FloatArray = view.cost + p3_with_each_answered(view)
+    """q_i + P3 with i answered, for every module (BruteForce's and MIP's objective).
+
+    Fast path: with P the product of the AND confidences (log space) and S the OR
+    uncertainty sum, answering AND module i gives 1 - P c_expert_i / c_i + S, and
+    OR module i gives 1 - P + S - (1 - c_i) + (1 - c_expert_i). Zeros or an
+    underflowing P take the exact per-term path of :func:`p3_with_each_answered`.
+    """
+    c, ce, g = view.confidence, view.expert_confidence, view.is_and
+    all_and = bool(g.all())
+    c_and = c if all_and else np.where(g, c, 1.0)
+    if c_and.min() <= 0.0:
+        out: FloatArray = view.cost + p3_with_each_answered(view)
+        return out
+    p = math.exp(float(np.log(c_and).sum()))
+    if p < SAFE_PRODUCT:
+        out = view.cost + p3_with_each_answered(view)
+        return out
+    if all_and:
+        out = view.cost - (p * ce / c) + 1.0
+        return out
+    s = float(np.sum(1.0 - c, where=~g))
+    out = view.cost - np.where(g, p * ce / c_and, (p + ce) - c) + (1.0 + s)
     return out

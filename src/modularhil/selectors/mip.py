@@ -4,9 +4,11 @@ One binary x_i per module not yet asked, exactly one chosen. With a single query
 the proxy objective is linear in x: sum_i x_i q_i + (1 - p) + s, where p (the AND
 product) and s (the OR uncertainty sum) are the values each choice would give, each
 computed in log space. Ties are broken by the solver too: a second solve keeps the
-objective within TIE_TOL of the optimum and minimises the topological rank, so MIP
-returns exactly BruteForce's module. Each call builds and solves fresh models
-(milliseconds, not microseconds: the paper leaves MIP out of its figures for that).
+objective within TIE_TOL of the optimum and minimises the topological rank (each
+answer is checked against the exact objective, since SCIP enforces bounds only up to
+its feasibility tolerance), so MIP returns exactly BruteForce's module. Each call
+builds and solves fresh models (milliseconds, not microseconds: the paper leaves MIP
+out of its figures for that).
 """
 
 from __future__ import annotations
@@ -50,10 +52,20 @@ class MIP(ModuleSelector):
                 return int(cand[0])
             cand = finite
         scip = _scip()
-        best = self._solve(scip, cand, q, p3, bound=None)
+        best = self._solve(scip, cand, q, p3, bound=None, banned=())
         assert best is not None
-        chosen = self._solve(scip, cand, q, p3, bound=best[1] + TIE_TOL)
-        return chosen[0] if chosen is not None else best[0]
+        limit = best[1] + TIE_TOL
+        banned: list[int] = []
+        # SCIP enforces the bound only up to its feasibility tolerance, so a choice just
+        # outside the tie window can slip through: check it exactly and solve again
+        # without it (this loop runs at most once in practice).
+        while True:
+            chosen = self._solve(scip, cand, q, p3, bound=limit, banned=banned)
+            if chosen is None:
+                return best[0]
+            if chosen[1] <= limit:
+                return chosen[0]
+            banned.append(chosen[0])
 
     def _solve(
         self,
@@ -62,6 +74,7 @@ class MIP(ModuleSelector):
         q: FloatArray,
         p3: FloatArray,
         bound: float | None,
+        banned: tuple[int, ...] | list[int],
     ) -> tuple[int, float] | None:
         model = scip.Model("module-selection")
         model.hideOutput()
@@ -69,6 +82,8 @@ class MIP(ModuleSelector):
         model.setParam("numerics/feastol", 1e-9)
         x = {int(i): model.addVar(vtype="B", name=f"x{int(i)}") for i in cand}
         model.addCons(scip.quicksum(x.values()) == 1)
+        for i in banned:
+            model.addCons(x[i] == 0)
         # Task proxy as the AND-product term p and OR-sum term s of the chosen module.
         task = model.addVar(lb=None, name="task_proxy")
         model.addCons(task == scip.quicksum(float(p3[i]) * x[i] for i in x))
