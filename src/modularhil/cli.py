@@ -14,6 +14,14 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from modularhil.cli_options import (
+    AlgorithmOpt,
+    EpsOpt,
+    JsonOpt,
+    LambdaOpt,
+    SelectorOpt,
+    TauOpt,
+)
 from modularhil.events import (
     EpisodeRecord,
     ExecutionEvent,
@@ -95,9 +103,9 @@ def select(
         str,
         typer.Option(help="Comma-separated modules already answered (confidence -> expert)."),
     ] = "",
-    eps: Annotated[float, typer.Option(help="GraphQuery's query-edge scale epsilon.")] = 1.0,
+    eps: EpsOpt = 1.0,
     t: Annotated[int, typer.Option(help="Timestep at which query costs are evaluated.")] = 0,
-    as_json: Annotated[bool, typer.Option("--json", help="Print a JSON object.")] = False,
+    as_json: JsonOpt = False,
 ) -> None:
     """Which module would be asked now, and the objective values behind the choice."""
     g = load_or_fail(graph_file)
@@ -185,15 +193,11 @@ def demo(
         Path | None,
         typer.Option("--graph", help="Module-graph file (default: the bite-acquisition chain)."),
     ] = None,
-    selector: Annotated[
-        str, typer.Option(help=f"Module selector: {', '.join(SELECTORS)}.")
-    ] = "graph",
-    algorithm: Annotated[
-        str, typer.Option(help=f"Querying algorithm: {', '.join(ALGORITHMS)}.")
-    ] = "quc-wa",
-    tau: Annotated[float, typer.Option(help="Query-until-Confident threshold.")] = 0.5,
-    lam: Annotated[float, typer.Option("--lambda", help="Workload-aware scale lambda.")] = 1.0,
-    eps: Annotated[float, typer.Option(help="GraphQuery's epsilon.")] = 1.0,
+    selector: SelectorOpt = "graph",
+    algorithm: AlgorithmOpt = "quc-wa",
+    tau: TauOpt = 0.5,
+    lam: LambdaOpt = 1.0,
+    eps: EpsOpt = 1.0,
     seed: Annotated[int, typer.Option(help="Seed of the episode (and of the comparison).")] = 0,
     trials: Annotated[
         int, typer.Option(help="Episodes per selector in the comparison table (0: skip).")

@@ -10,10 +10,23 @@ from typing import Annotated, Any
 import typer
 
 from modularhil.cli import app, err, fail, out
-from modularhil.querying import ALGORITHMS
-from modularhil.selectors import SELECTORS
+from modularhil.cli_options import (
+    AlgorithmOpt,
+    BetaOpt,
+    ConfidencesOpt,
+    EpsOpt,
+    ExpertOpt,
+    JsonOpt,
+    LambdaOpt,
+    LowOpt,
+    ModulesOpt,
+    QueryCostOpt,
+    SelectorOpt,
+    StructureOpt,
+    TauOpt,
+)
 from modularhil.sim.engine import METRICS, run_trials
-from modularhil.sim.generator import STRUCTURES, WorldSetting
+from modularhil.sim.generator import WorldSetting
 from modularhil.sim.statistics import describe_all
 
 DEFAULT_OUT = Path("out/reproduce")
@@ -49,31 +62,23 @@ def _need_experiments() -> None:
 
 @app.command()
 def simulate(
-    selector: Annotated[
-        str, typer.Option(help=f"Module selector: {', '.join(SELECTORS)}.")
-    ] = "graph",
-    algorithm: Annotated[
-        str, typer.Option(help=f"Querying algorithm: {', '.join(ALGORITHMS)}.")
-    ] = "quc-wa",
-    modules: Annotated[int, typer.Option(help="Number of modules N (counts the state).")] = 10,
-    structure: Annotated[
-        str, typer.Option(help=f"Redundancy: {', '.join(STRUCTURES)}.")
-    ] = "all-and",
-    confidences: Annotated[str, typer.Option(help="HIGH,LOW module confidences.")] = "1.0,0.1",
-    low: Annotated[int, typer.Option(help="Number of low-confidence modules k.")] = 3,
-    query_cost: Annotated[float, typer.Option(help="Nominal query cost Q.")] = 0.32,
-    beta: Annotated[
-        float, typer.Option(help="Query-cost spread: q ~ U[(1-beta)Q, (1+beta)Q].")
-    ] = 0.0,
-    expert: Annotated[float, typer.Option(help="Expert confidence c_expert.")] = 1.0,
-    tau: Annotated[float, typer.Option(help="Query-until-Confident threshold tau.")] = 0.5,
-    lam: Annotated[float, typer.Option("--lambda", help="Workload-aware scale lambda.")] = 1.0,
-    eps: Annotated[float, typer.Option(help="GraphQuery's epsilon.")] = 1.0,
+    selector: SelectorOpt = "graph",
+    algorithm: AlgorithmOpt = "quc-wa",
+    modules: ModulesOpt = 10,
+    structure: StructureOpt = "all-and",
+    confidences: ConfidencesOpt = "1.0,0.1",
+    low: LowOpt = 3,
+    query_cost: QueryCostOpt = 0.32,
+    beta: BetaOpt = 0.0,
+    expert: ExpertOpt = 1.0,
+    tau: TauOpt = 0.5,
+    lam: LambdaOpt = 1.0,
+    eps: EpsOpt = 1.0,
     trials: Annotated[int, typer.Option(help="Number of trials.")] = 100,
     seed: Annotated[
         int, typer.Option(help="Seed (trials depend only on seed, setting, index).")
     ] = 0,
-    as_json: Annotated[bool, typer.Option("--json", help="Print a JSON object.")] = False,
+    as_json: JsonOpt = False,
 ) -> None:
     """Simulate one setting of the synthetic study and summarise the five metrics."""
     from modularhil.experiments.methods import Method
@@ -203,15 +208,13 @@ def recommend(
         Path | None,
         typer.Option("--graph", help="Describe the system by its module-graph file."),
     ] = None,
-    modules: Annotated[int, typer.Option(help="Number of modules N (counts the state).")] = 10,
-    structure: Annotated[
-        str, typer.Option(help=f"Redundancy: {', '.join(STRUCTURES)}.")
-    ] = "all-and",
-    confidences: Annotated[str, typer.Option(help="HIGH,LOW module confidences.")] = "1.0,0.1",
-    low: Annotated[int, typer.Option(help="Number of low-confidence modules k.")] = 3,
-    query_cost: Annotated[float, typer.Option(help="Typical query cost Q.")] = 0.32,
-    beta: Annotated[float, typer.Option(help="Query-cost spread beta.")] = 0.0,
-    expert: Annotated[float, typer.Option(help="Expert confidence c_expert.")] = 1.0,
+    modules: ModulesOpt = 10,
+    structure: StructureOpt = "all-and",
+    confidences: ConfidencesOpt = "1.0,0.1",
+    low: LowOpt = 3,
+    query_cost: QueryCostOpt = 0.32,
+    beta: BetaOpt = 0.0,
+    expert: ExpertOpt = 1.0,
     metric: Annotated[
         str,
         typer.Option(
@@ -221,7 +224,7 @@ def recommend(
     ] = "task_cost",
     trials: Annotated[int, typer.Option(help="Trials per candidate and setting.")] = 100,
     seed: Annotated[int, typer.Option(help="Seed.")] = 0,
-    as_json: Annotated[bool, typer.Option("--json", help="Print a JSON object.")] = False,
+    as_json: JsonOpt = False,
 ) -> None:
     """Recommend a module selector and querying algorithm for a system.
 

@@ -173,7 +173,7 @@ def draw_figure(spec: FigureSpec, s: Summary, out_dir: Path, trials: int) -> lis
         f"{spec.title}: medians with quartile bands over {trials} trials (mean for Task Cost)",
         fontsize=11,
     )
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 0.97))
     return _save(fig, out_dir, spec.name)
 
 
@@ -200,7 +200,7 @@ def draw_fig4(s: Summary, out_dir: Path, trials: int) -> list[Path]:
         f"heterogeneity. {trials} trials per cell.",
         fontsize=11,
     )
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 0.97))
     return _save(fig, out_dir, FIG4)
 
 
