@@ -25,7 +25,9 @@ from collections.abc import Callable
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+# This file is called selectors.py: keep its folder off the path so it never shadows the
+# standard library's ``selectors`` module; the repository root gives ``tests``.
+sys.path[0] = str(ROOT)
 
 import networkx as nx  # noqa: E402
 import numpy as np  # noqa: E402

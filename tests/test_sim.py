@@ -132,3 +132,53 @@ def test_world_setting_validation():
     with pytest.raises(ValueError, match="beta"):
         WorldSetting(beta=2)
     assert STATE == "state"
+
+
+def _same(o, o2):
+    return (o.success, o.queries, o.executions, o.failed_attempts, o.query_cost, o.timesteps) == (
+        o2.success,
+        o2.queries,
+        o2.executions,
+        o2.failed_attempts,
+        o2.query_cost,
+        o2.timesteps,
+    )
+
+
+@pytest.mark.parametrize("structure", STRUCTURES)
+def test_batched_engine_equals_one_episode_at_a_time(structure):
+    from modularhil.experiments.methods import Method
+    from modularhil.sim.batched import run_batch, supports
+
+    worlds = [
+        WorldSetting(modules=10, structure=structure),
+        WorldSetting(modules=9, structure=structure, c_high=0.8, c_low=0.3, expert=0.6, beta=0.5),
+        WorldSetting(modules=7, structure=structure, c_high=0.5, c_low=0.0, expert=0.8),
+        WorldSetting(modules=30, structure=structure, c_high=0.7, c_low=0.4, beta=0.6),
+    ]
+    for w in worlds:
+        lts = [LogicTrial(sample_trial(w, 2, k)) for k in range(12)]
+        for s in ("never", "topo", "confidence", "brute-force", "binary-tree", "graph"):
+            for a in ("execute-first", "query-then-execute", "quc", "quc-wa", "query-for-all"):
+                sel, alg = Method(s, a).build()
+                assert supports(sel, alg)
+                batch = run_batch(lts, sel, alg, 2 * w.modules)
+                for lt, o in zip(lts, batch, strict=True):
+                    assert _same(o, drive(LogicEpisode(lt), sel, alg, 2 * w.modules)), (w, s, a)
+
+
+def test_custom_selectors_fall_back_to_one_episode_at_a_time():
+    from modularhil import ModuleSelector
+    from modularhil.sim.batched import supports
+
+    class First(ModuleSelector):
+        def select(self, view):
+            idx = np.flatnonzero(view.candidates)
+            return int(idx[0]) if idx.size else None
+
+    assert not supports(First(), make_algorithm("quc"))
+    m = run_trials(WorldSetting(), First(), make_algorithm("query-for-all"), 10)
+    # asking everyone in topological order fixes everything at c_expert = 1
+    assert m["task_cost"].mean() == 0.0 and np.median(m["total_timesteps"]) == 10
+    topo = run_trials(WorldSetting(), make_selector("topo"), make_algorithm("query-for-all"), 10)
+    assert (m["query_cost"] == topo["query_cost"]).all()

@@ -37,9 +37,7 @@ class AnswerCache:
     def record(self, module: str, value: Any, t: int) -> list[str]:
         """Store an answer; drop (and return, in topological order) descendants' answers."""
         i = self._graph.index(module)
-        dropped = sorted(
-            (d for d in self._graph.descendant_indices(i) if self._mask[d]),
-        )
+        dropped = [d for d in self._graph.descendant_indices(i) if self._mask[d]]
         for d in dropped:
             del self._answers[self._graph.order[d]]
             self._mask[d] = False

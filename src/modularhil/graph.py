@@ -161,7 +161,8 @@ class ModuleGraph:
     _in_order: tuple[Module, ...] = field(init=False, repr=False)
     _parents_idx: tuple[tuple[int, ...], ...] = field(init=False, repr=False)
     _children_idx: tuple[tuple[int, ...], ...] = field(init=False, repr=False)
-    _descendants_idx: tuple[frozenset[int], ...] = field(init=False, repr=False)
+    _desc_cache: dict[int, tuple[int, ...]] = field(init=False, repr=False)
+    _desc_bits: list[int] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         modules = tuple(self.modules)
@@ -204,14 +205,8 @@ class ModuleGraph:
             )
         object.__setattr__(self, "_parents_idx", parents_idx)
         object.__setattr__(self, "_children_idx", tuple(tuple(c) for c in children))
-        desc: list[frozenset[int]] = [frozenset()] * len(order)
-        for i in reversed(range(len(order))):
-            acc: set[int] = set()
-            for c in children[i]:
-                acc.add(c)
-                acc |= desc[c]
-            desc[i] = frozenset(acc)
-        object.__setattr__(self, "_descendants_idx", tuple(desc))
+        object.__setattr__(self, "_desc_cache", {})
+        object.__setattr__(self, "_desc_bits", [])
 
     # ---- structure -------------------------------------------------------------
     def __len__(self) -> int:
@@ -249,10 +244,26 @@ class ModuleGraph:
 
     def descendants(self, name: str) -> frozenset[str]:
         """Every module downstream of ``name`` (not ``name`` itself)."""
-        return frozenset(self.order[d] for d in self._descendants_idx[self.index(name)])
+        return frozenset(self.order[d] for d in self.descendant_indices(self.index(name)))
 
-    def descendant_indices(self, i: int) -> frozenset[int]:
-        return self._descendants_idx[i]
+    def descendant_indices(self, i: int) -> tuple[int, ...]:
+        """Indices of every module downstream of module ``i``, in topological order."""
+        cached = self._desc_cache.get(i)
+        if cached is not None:
+            return cached
+        bits = self._desc_bits
+        if not bits:  # one pass in reverse topological order, as integer bit sets
+            acc = [0] * len(self.order)
+            for j in reversed(range(len(self.order))):
+                b = 0
+                for c in self._children_idx[j]:
+                    b |= (1 << c) | acc[c]
+                acc[j] = b
+            bits.extend(acc)
+        b = bits[i]
+        out = tuple(j for j in range(i + 1, len(self.order)) if (b >> j) & 1)
+        self._desc_cache[i] = out
+        return out
 
     def parent_indices(self, i: int) -> tuple[int, ...]:
         """Parents of module ``i`` by topological index (``state`` left out)."""

@@ -283,4 +283,4 @@ class _Episode:
         )
         self.history.append(PastQuery(name, self.t, cost))
         self.t += 1
-        self.run_modules([m, *sorted(self.g.descendant_indices(m))])
+        self.run_modules([m, *self.g.descendant_indices(m)])

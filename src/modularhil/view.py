@@ -19,13 +19,15 @@ FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 
 
-@dataclass(frozen=True, slots=True, eq=False)
+@dataclass(slots=True, eq=False)
 class SelectionView:
     """The current confidences, query costs, gates and answered modules.
 
     ``confidence`` already holds the expert confidence for answered modules.
     ``asked`` marks modules with a valid (not invalidated) answer: they are not
     candidates for a new query, except for selectors that re-ask on purpose.
+    Selectors read a view and never change it; the episode that owns it may update
+    its arrays and ``t`` in place between calls (the fast engine does).
     """
 
     names: tuple[str, ...]

@@ -12,9 +12,8 @@ import json
 from dataclasses import asdict
 from typing import Any
 
-from modularhil.driver import drive
 from modularhil.experiments.methods import Method
-from modularhil.sim.engine import METRICS, LogicEpisode, LogicTrial, TrialResult, horizon_for
+from modularhil.sim.engine import METRICS, LogicTrial, TrialResult, horizon_for, play_trials
 from modularhil.sim.generator import WorldSetting, sample_trial
 
 WORLD_FIELDS = ("modules", "structure", "c_high", "c_low", "low", "query_cost", "beta", "expert")
@@ -42,10 +41,9 @@ def play_world(
     built = [m.build() for m in ms]
     horizon = horizon_for(w)
     cols: list[dict[str, list[Any]]] = [{c: [] for c in COLUMNS} for _ in ms]
-    for k in range(trials):
-        lt = LogicTrial(sample_trial(w, seed, k))
-        for m, (sel, alg), col in zip(ms, built, cols, strict=True):
-            outcome = drive(LogicEpisode(lt), sel, alg, horizon)
+    lts = [LogicTrial(sample_trial(w, seed, k)) for k in range(trials)]
+    for m, (sel, alg), col in zip(ms, built, cols, strict=True):
+        for k, outcome in enumerate(play_trials(lts, sel, alg, horizon)):
             for f, c in zip(WORLD_FIELDS, WORLD_COLUMNS, strict=True):
                 col[c].append(getattr(w, f))
             for c in METHOD_COLUMNS:

@@ -14,8 +14,9 @@ class TopoQuery(ModuleSelector):
     name = "topo"
 
     def select(self, view: SelectionView) -> int | None:
-        idx = np.flatnonzero(view.candidates)
-        return int(idx[0]) if idx.size else None
+        asked = view.asked
+        i = int(asked.argmin())  # the first False, or 0 when every module is asked
+        return None if asked[i] else i
 
     def objective(self, view: SelectionView) -> FloatArray:
         return masked(np.arange(len(view), dtype=np.float64), view.candidates)

@@ -43,7 +43,19 @@ class LogicTrial:
         self.expert = g.expert_confidences
         self.expert_list = self.expert.tolist()
         self.cost = g.costs()
-        self.desc = [sorted(g.descendant_indices(i)) for i in range(n)]
+        self.graph = g
+        self.initial = self._forward()
+
+    def _forward(self) -> list[bool]:
+        """Every module's output before any answer (the same for every method)."""
+        out = [False] * self.n
+        for i in range(self.n):
+            if self.correct[i]:
+                if self.is_and_list[i]:
+                    out[i] = all(out[p] for p in self.parents[i])
+                else:
+                    out[i] = self.state_fed[i] or any(out[p] for p in self.parents[i])
+        return out
 
 
 class LogicEpisode:
@@ -61,15 +73,19 @@ class LogicEpisode:
         self.expert = lt.expert
         self.expert_list = lt.expert_list
         self.cost = lt.cost
-        self.desc = lt.desc
+        self.desc = lt.graph.descendant_indices
         self.noise = lt.trial.noise()
         n = lt.n
         self.conf = self.prior.copy()
         self.asked = np.zeros(n, dtype=bool)
         self.answer: list[bool | None] = [None] * n
-        self.out = [False] * n
+        self.out = list(lt.initial)
         self.t = 0
-        self._recompute(range(n))
+        # One view for the whole episode: its arrays are this episode's own, updated in
+        # place by query(); only t changes between other steps.
+        self._view = SelectionView(
+            self.names, self.conf, self.cost, self.is_and, self.asked, self.expert, 0
+        )
 
     def _gate(self, i: int) -> bool:
         out = self.out
@@ -83,9 +99,8 @@ class LogicEpisode:
             self.out[i] = a if a is not None else (self.correct[i] and self._gate(i))
 
     def view(self) -> SelectionView:
-        return SelectionView(
-            self.names, self.conf, self.cost, self.is_and, self.asked, self.expert, self.t
-        )
+        self._view.t = self.t
+        return self._view
 
     def query(self, module: int, cost: float, compute_s: float) -> None:
         truth = self._gate(module)
@@ -94,12 +109,13 @@ class LogicEpisode:
         self.answer[module] = truth
         self.asked[module] = True
         self.conf[module] = self.expert[module]
-        for d in self.desc[module]:
+        below = self.desc(module)
+        for d in below:
             if self.asked[d]:
                 self.asked[d] = False
                 self.answer[d] = None
                 self.conf[d] = self.prior[d]
-        self._recompute([module, *self.desc[module]])
+        self._recompute([module, *below])
         self.t += 1
 
     def execute(self, compute_s: float) -> bool:
@@ -130,6 +146,21 @@ def horizon_for(setting: WorldSetting) -> int:
     return 2 * setting.modules
 
 
+def play_trials(
+    trials: Sequence[LogicTrial],
+    selector: ModuleSelector,
+    algorithm: QueryingAlgorithm,
+    horizon: int,
+) -> list[Outcome]:
+    """Outcomes of playing each trial with one method: batched when the pair has a
+    batched form (:mod:`modularhil.sim.batched`), else one episode at a time."""
+    from modularhil.sim.batched import run_batch, supports
+
+    if supports(selector, algorithm):
+        return run_batch(trials, selector, algorithm, horizon)
+    return [drive(LogicEpisode(lt), selector, algorithm, horizon) for lt in trials]
+
+
 def run_trials(
     setting: WorldSetting,
     selector: ModuleSelector,
@@ -141,9 +172,8 @@ def run_trials(
     indices = range(trials) if isinstance(trials, int) else trials
     horizon = horizon_for(setting)
     cols: dict[str, list[float]] = {m: [] for m in METRICS}
-    for k in indices:
-        ep = LogicEpisode(sample_trial(setting, seed, k))
-        res = TrialResult(k, drive(ep, selector, algorithm, horizon))
-        for m, v in res.metrics().items():
+    lts = [LogicTrial(sample_trial(setting, seed, k)) for k in indices]
+    for k, outcome in zip(indices, play_trials(lts, selector, algorithm, horizon), strict=True):
+        for m, v in TrialResult(k, outcome).metrics().items():
             cols[m].append(v)
     return {m: np.asarray(v, dtype=np.float64) for m, v in cols.items()}
