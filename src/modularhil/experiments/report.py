@@ -702,6 +702,10 @@ These are settled in DESIGN.md §3-§4; they explain most differences from the p
   query edge on the cheapest path, following the paper's figures; it runs at every N.
 - **N counts the state**: N = 10 means nine queryable modules; Total Timesteps counts every query and
   every execution, the successful one included (as in the figures).
+- **Computation Time** comes from the batched engine: the selector and algorithm time of each
+  lockstep step over all trials of a cell is split evenly over the trials in that step, so trials that
+  outlast the others carry more of the fixed per-call overhead. Values are microseconds per trial and
+  noisy at that scale; they are not comparable with the reference's per-trial timings.
 - **Answers** are the module's correct output for its current inputs; a new answer invalidates the
   answers of every descendant, which may be asked again (this is why Query-For-All with GraphQuery
   can re-ask downstream modules and run into the horizon at large N).
