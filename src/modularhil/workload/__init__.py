@@ -1,0 +1,35 @@
+"""Workload (query-cost) models: q_i(t), the cost of asking a person about a module.
+
+One interface (:class:`WorkloadModel`) predicts the cost of asking a query of a
+given type at time t after a history of earlier queries; :func:`bind` turns a model
+and a module -> query-type map into the query-cost functions a
+:class:`~modularhil.graph.ModuleGraph` takes.
+"""
+
+from modularhil.workload.base import (
+    RESPONSES,
+    QueryType,
+    TimedQuery,
+    WorkloadModel,
+    bind,
+    load_workload,
+)
+from modularhil.workload.constant import ConstantWorkload
+from modularhil.workload.defaults import BITE_ACQUISITION_TYPES, bite_acquisition_workload
+from modularhil.workload.history import HistoryAwareWorkload, WorkloadRating
+from modularhil.workload.table import TableWorkload
+
+__all__ = [
+    "BITE_ACQUISITION_TYPES",
+    "RESPONSES",
+    "ConstantWorkload",
+    "HistoryAwareWorkload",
+    "QueryType",
+    "TableWorkload",
+    "TimedQuery",
+    "WorkloadModel",
+    "WorkloadRating",
+    "bind",
+    "bite_acquisition_workload",
+    "load_workload",
+]
