@@ -1,0 +1,294 @@
+"""The feedback store: SQLite (WAL, one file) on disk, a normalised matrix in memory.
+
+Entries: module, input embedding (float32 blob), corrected output (JSON), optional
+label text, timestamp, session id. Each :meth:`FeedbackStore.add` is its own
+committed transaction, so a crash (even ``kill -9``) leaves every committed entry
+readable; several processes may write at once (WAL plus a busy timeout). Search is
+exact cosine similarity against the module's normalised embedding matrix, refreshed
+from the database when other writers have added entries.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import time
+from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+import numpy.typing as npt
+
+F32 = npt.NDArray[np.float32]
+
+SCHEMA = """
+CREATE TABLE IF NOT EXISTS feedback (
+    id INTEGER PRIMARY KEY AUTOINCREMENT,
+    module TEXT NOT NULL,
+    dim INTEGER NOT NULL,
+    embedding BLOB NOT NULL,
+    output TEXT NOT NULL,
+    label TEXT,
+    created REAL NOT NULL,
+    session TEXT
+);
+CREATE INDEX IF NOT EXISTS feedback_module ON feedback (module, id);
+"""
+SELECT = "SELECT id, module, embedding, output, label, created, session FROM feedback"
+
+
+@dataclass(frozen=True)
+class FeedbackEntry:
+    id: int
+    module: str
+    embedding: F32
+    output: Any
+    label: str | None
+    created: float
+    session: str | None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "id": self.id,
+            "module": self.module,
+            "embedding": self.embedding.astype(float).tolist(),
+            "output": self.output,
+            "label": self.label,
+            "created": self.created,
+            "session": self.session,
+        }
+
+
+def _normalise(v: npt.ArrayLike) -> F32:
+    a = np.asarray(v, dtype=np.float32).reshape(-1)
+    if a.size == 0 or not np.all(np.isfinite(a)):
+        raise ValueError("an embedding must be a non-empty vector of finite numbers")
+    n = float(np.linalg.norm(a))
+    if n == 0.0:
+        raise ValueError("an embedding must not be all zeros")
+    out: F32 = a / np.float32(n)
+    return out
+
+
+class _Index:
+    """One module's normalised embeddings, in id order."""
+
+    def __init__(self, dim: int) -> None:
+        self.dim = dim
+        self.ids: list[int] = []
+        self.rows: list[F32] = []
+        self.matrix: F32 = np.zeros((0, dim), dtype=np.float32)
+        self.last_id = 0
+
+    def extend(self, ids: list[int], vecs: list[F32]) -> None:
+        if not ids:
+            return
+        self.ids += ids
+        self.matrix = np.vstack([self.matrix, np.stack(vecs)])
+        self.last_id = ids[-1]
+
+
+class FeedbackStore:
+    """A persistent store of corrections; use as a context manager or call close()."""
+
+    def __init__(self, path: str | Path, timeout_s: float = 30.0) -> None:
+        self.path = Path(path)
+        self._db = sqlite3.connect(self.path, timeout=timeout_s, isolation_level=None)
+        self._db.execute("PRAGMA journal_mode=WAL")
+        self._db.execute("PRAGMA synchronous=NORMAL")
+        self._db.execute(f"PRAGMA busy_timeout={int(timeout_s * 1000)}")
+        self._db.executescript(SCHEMA)
+        self._index: dict[str, _Index] = {}
+
+    def close(self) -> None:
+        self._db.close()
+
+    def __enter__(self) -> FeedbackStore:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- writing -----------------------------------------------------------------
+    def add(
+        self,
+        module: str,
+        embedding: npt.ArrayLike,
+        output: Any,
+        label: str | None = None,
+        session: str | None = None,
+        created: float | None = None,
+    ) -> int:
+        """Store one correction (committed before returning); returns its id."""
+        return self._insert(module, _normalise(embedding), output, label, session, created)
+
+    def _insert(
+        self,
+        module: str,
+        vec: F32,
+        output: Any,
+        label: str | None,
+        session: str | None,
+        created: float | None,
+    ) -> int:
+        if not module:
+            raise ValueError("module must be a non-empty name")
+        dim = self._dim_of(module)
+        if dim is not None and dim != vec.size:
+            raise ValueError(
+                f"module {module!r} stores {dim}-dimensional embeddings, got {vec.size}"
+            )
+        stamp = time.time() if created is None else float(created)
+        cur = self._db.execute(
+            "INSERT INTO feedback (module, dim, embedding, output, label, created, session) "
+            "VALUES (?, ?, ?, ?, ?, ?, ?)",
+            (module, vec.size, vec.tobytes(), json.dumps(output), label, stamp, session),
+        )
+        new_id = int(cur.lastrowid or 0)
+        idx = self._index.get(module)
+        if idx is not None and idx.last_id == new_id - 1:
+            idx.extend([new_id], [vec])  # fast path; otherwise refreshed on the next search
+        return new_id
+
+    def _dim_of(self, module: str) -> int | None:
+        row = self._db.execute(
+            "SELECT dim FROM feedback WHERE module = ? LIMIT 1", (module,)
+        ).fetchone()
+        return None if row is None else int(row[0])
+
+    # -- reading -----------------------------------------------------------------
+    def _refresh(self, module: str) -> _Index | None:
+        idx = self._index.get(module)
+        after = 0 if idx is None else idx.last_id
+        rows = self._db.execute(
+            "SELECT id, dim, embedding FROM feedback WHERE module = ? AND id > ? ORDER BY id",
+            (module, after),
+        ).fetchall()
+        if idx is None:
+            if not rows:
+                return None
+            idx = self._index[module] = _Index(int(rows[0][1]))
+        idx.extend([int(r[0]) for r in rows], [np.frombuffer(r[2], dtype=np.float32) for r in rows])
+        return idx
+
+    def __len__(self) -> int:
+        return int(self._db.execute("SELECT COUNT(*) FROM feedback").fetchone()[0])
+
+    def count(self, module: str) -> int:
+        return int(
+            self._db.execute(
+                "SELECT COUNT(*) FROM feedback WHERE module = ?", (module,)
+            ).fetchone()[0]
+        )
+
+    def get(self, entry_id: int) -> FeedbackEntry:
+        row = self._db.execute(
+            f"{SELECT} WHERE id = ?",
+            (entry_id,),
+        ).fetchone()
+        if row is None:
+            raise KeyError(f"no feedback entry {entry_id}")
+        return self._entry(row)
+
+    @staticmethod
+    def _entry(row: Sequence[Any]) -> FeedbackEntry:
+        return FeedbackEntry(
+            id=int(row[0]),
+            module=str(row[1]),
+            embedding=np.frombuffer(row[2], dtype=np.float32).copy(),
+            output=json.loads(row[3]),
+            label=row[4],
+            created=float(row[5]),
+            session=row[6],
+        )
+
+    def nearest(self, module: str, embedding: npt.ArrayLike) -> tuple[FeedbackEntry, float] | None:
+        """The most similar stored correction of ``module`` and its cosine similarity."""
+        idx = self._refresh(module)
+        if idx is None or not idx.ids:
+            return None
+        q = _normalise(embedding)
+        if q.size != idx.dim:
+            raise ValueError(
+                f"module {module!r} stores {idx.dim}-dimensional embeddings, got {q.size}"
+            )
+        sims = idx.matrix @ q
+        k = int(np.argmax(sims))
+        return self.get(idx.ids[k]), float(sims[k])
+
+    def distribution(
+        self,
+        module: str,
+        embedding: npt.ArrayLike,
+        candidates: Sequence[Any],
+        threshold: float,
+    ) -> dict[Any, float] | None:
+        """The paper's retrieval rule; None when nothing similar enough is stored
+        (then the module's own prediction stands)."""
+        hit = self.nearest(module, embedding)
+        if hit is None:
+            return None
+        entry, sim = hit
+        if sim < threshold:
+            return None
+        return retrieval_distribution(entry.output, sim, candidates)
+
+    def entries(self, module: str | None = None) -> Iterator[FeedbackEntry]:
+        sql = SELECT
+        args: tuple[Any, ...] = ()
+        if module is not None:
+            sql += " WHERE module = ?"
+            args = (module,)
+        for row in self._db.execute(sql + " ORDER BY id", args):
+            yield self._entry(row)
+
+    # -- export / import -----------------------------------------------------------
+    def export_jsonl(self, out: str | Path | IO[str]) -> int:
+        lines = [json.dumps(e.to_dict()) + "\n" for e in self.entries()]
+        if isinstance(out, str | Path):
+            Path(out).write_text("".join(lines), encoding="utf-8")
+        else:
+            out.writelines(lines)
+        return len(lines)
+
+    def import_jsonl(self, source: str | Path | Iterable[str]) -> int:
+        lines = Path(source).read_text().splitlines() if isinstance(source, str | Path) else source
+        n = 0
+        for k, line in enumerate(lines, 1):
+            if not line.strip():
+                continue
+            try:
+                d = json.loads(line)
+                vec = np.asarray(d["embedding"], dtype=np.float32)  # as written: lossless
+                if vec.ndim != 1 or vec.size == 0 or not np.all(np.isfinite(vec)):
+                    raise ValueError("embedding must be a non-empty list of numbers")
+                self._insert(
+                    d["module"],
+                    vec,
+                    d["output"],
+                    d.get("label"),
+                    d.get("session"),
+                    d.get("created"),
+                )
+            except (ValueError, KeyError, TypeError) as e:
+                raise ValueError(f"line {k}: {e}") from None
+            n += 1
+        return n
+
+
+def retrieval_distribution(
+    retrieved: Any, similarity: float, candidates: Sequence[Any]
+) -> dict[Any, float]:
+    """The retrieved output gets probability = similarity (the paper's "proportional",
+    constant 1; DESIGN.md §3b); the remaining mass is spread evenly over the others.
+    A retrieved output outside ``candidates`` joins them."""
+    p = float(min(max(similarity, 0.0), 1.0))
+    cands = list(dict.fromkeys(candidates))
+    if retrieved not in cands:
+        cands.append(retrieved)
+    others = [c for c in cands if c != retrieved]
+    out = {c: ((1.0 - p) / len(others) if others else 0.0) for c in others}
+    out[retrieved] = p if others else 1.0
+    return out
