@@ -93,8 +93,14 @@ class _Index:
 class FeedbackStore:
     """A persistent store of corrections; use as a context manager or call close()."""
 
-    def __init__(self, path: str | Path, timeout_s: float = 30.0) -> None:
+    def __init__(
+        self, path: str | Path, timeout_s: float = 30.0, approximate_from: int | None = None
+    ) -> None:
+        """``approximate_from``: search a module with an approximate (faiss IVF) index once it
+        holds at least this many entries (needs the ``ann`` extra); None: always exact."""
         self.path = Path(path)
+        self.approximate_from = approximate_from
+        self._ann: dict[str, Any] = {}
         self._db = sqlite3.connect(self.path, timeout=timeout_s, isolation_level=None)
         self._db.execute("PRAGMA journal_mode=WAL")
         self._db.execute("PRAGMA synchronous=NORMAL")
@@ -123,6 +129,39 @@ class FeedbackStore:
     ) -> int:
         """Store one correction (committed before returning); returns its id."""
         return self._insert(module, _normalise(embedding), output, label, session, created)
+
+    def add_many(
+        self,
+        module: str,
+        embeddings: npt.ArrayLike,
+        outputs: Sequence[Any],
+        session: str | None = None,
+    ) -> int:
+        """Store many corrections of one module in one transaction; returns how many."""
+        vecs = np.asarray(embeddings, dtype=np.float32)
+        if vecs.ndim != 2 or vecs.shape[0] != len(outputs):
+            raise ValueError("one embedding row per output")
+        norms = np.linalg.norm(vecs, axis=1, keepdims=True)
+        if not np.all(np.isfinite(vecs)) or np.any(norms == 0):
+            raise ValueError("embeddings must be finite and not all zeros")
+        unit = (vecs / norms).astype(np.float32)
+        dim = self._dim_of(module)
+        if dim is not None and dim != unit.shape[1]:
+            raise ValueError(
+                f"module {module!r} stores {dim}-dimensional embeddings, got {unit.shape[1]}"
+            )
+        now = time.time()
+        with self._db:
+            self._db.execute("BEGIN")
+            self._db.executemany(
+                "INSERT INTO feedback (module, dim, embedding, output, label, created, session) "
+                "VALUES (?, ?, ?, ?, NULL, ?, ?)",
+                (
+                    (module, unit.shape[1], row.tobytes(), json.dumps(out), now, session)
+                    for row, out in zip(unit, outputs, strict=True)
+                ),
+            )
+        return len(outputs)
 
     def _insert(
         self,
@@ -214,6 +253,14 @@ class FeedbackStore:
             raise ValueError(
                 f"module {module!r} stores {idx.dim}-dimensional embeddings, got {q.size}"
             )
+        if self.approximate_from is not None and len(idx.ids) >= self.approximate_from:
+            from modularhil.feedback.ann import ApproximateIndex
+
+            ann = self._ann.get(module)
+            if ann is None or ann.rows != len(idx.ids):
+                ann = self._ann[module] = ApproximateIndex(idx.matrix)
+            row, sim = ann.search(q)
+            return self.get(idx.ids[row]), sim
         sims = idx.matrix @ q
         k = int(np.argmax(sims))
         return self.get(idx.ids[k]), float(sims[k])
