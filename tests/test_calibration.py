@@ -288,3 +288,19 @@ def test_cli_fit_apply_report(tmp_path):
         ).exit_code
         == 1
     )
+
+
+def test_mc_dropout_on_a_torch_model():
+    import torch
+
+    from modularhil.calibration import torch_dropout_predictor
+
+    torch.manual_seed(0)
+    net = torch.nn.Sequential(
+        torch.nn.Linear(4, 32), torch.nn.ReLU(), torch.nn.Dropout(0.5), torch.nn.Linear(32, 4)
+    )
+    x = np.random.default_rng(0).normal(size=(5, 4))
+    r = mc_dropout(torch_dropout_predictor(net), x, passes=16)
+    assert r.mean.shape == (5, 4) and np.all(r.variance > 0)
+    net_plain = torch.nn.Sequential(torch.nn.Linear(4, 4))
+    assert np.allclose(mc_dropout(torch_dropout_predictor(net_plain), x).variance, 0.0)

@@ -55,6 +55,7 @@ def test_results_do_not_depend_on_workers_or_runs(tmp_path):
 
 def test_dask_local_cluster_gives_identical_results(tmp_path):
     import distributed
+
     with distributed.LocalCluster(
         n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None
     ) as cluster:

@@ -27,6 +27,7 @@ def _byte_chars():
 def tiny_clip(tmp_path_factory):
     import torch
     import transformers as tf
+
     d = tmp_path_factory.mktemp("tiny-clip")
     chars = _byte_chars()
     vocab = {c: i for i, c in enumerate(chars)}

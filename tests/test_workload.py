@@ -104,3 +104,43 @@ def test_bound_costs_drive_the_recovery_loop():
     q = rec.queries
     assert [x.module for x in q] == ["a", "b"]
     assert q[0].cost == pytest.approx(0.1) and q[1].cost > q[0].cost  # the second follows the first
+
+
+def test_history_workload_in_the_simulation():
+    from modularhil import make_selector
+    from modularhil.sim.engine import HistoryWorkload, run_trials
+    from modularhil.sim.generator import WorldSetting
+
+    w = WorldSetting(c_high=0.8, c_low=0.3)
+    hw = HistoryWorkload(scale=0.5, tau=3.0)
+    assert hw.multiplier(5, []) == 1.0
+    assert hw.multiplier(5, [4]) == pytest.approx(1 + 0.5 * np.exp(-1 / 3))
+    sel, quc, wa = make_selector("graph"), make_algorithm("quc"), make_algorithm("quc-wa")
+    const = run_trials(w, sel, quc, 60)
+    hist = run_trials(w, sel, quc, 60, workload=hw)
+    # QUC ignores the cost when deciding, GraphQuery nearly so here: the same queries, dearer
+    assert np.array_equal(const["total_timesteps"], hist["total_timesteps"])
+    assert np.all(hist["query_cost"] >= const["query_cost"] - 1e-12)
+    assert hist["query_cost"].mean() > const["query_cost"].mean()
+    # the workload-aware algorithm asks no more than with constant costs
+    assert (
+        run_trials(w, sel, wa, 60, workload=hw)["query_cost"].mean()
+        <= run_trials(w, sel, quc, 60, workload=hw)["query_cost"].mean()
+    )
+
+
+def test_simulate_workload_option():
+    import json
+
+    from typer.testing import CliRunner
+
+    from modularhil.cli import app
+
+    r = CliRunner().invoke(app, ["simulate", "--workload", "history", "--trials", "20", "--json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.output)
+    assert d["setting"]["workload"] == "history"
+    # three queries in a row: 0.32 + 0.32 (1 + 0.5 e^-1/3) + 0.32 (1 + 0.5 (e^-1/3 + e^-2/3))
+    e1, e2 = np.exp(-1 / 3), np.exp(-2 / 3)
+    assert d["metrics"]["query_cost"]["median"] == pytest.approx(0.32 * (3 + 0.5 * (2 * e1 + e2)))
+    assert CliRunner().invoke(app, ["simulate", "--workload", "spiky"]).exit_code == 1

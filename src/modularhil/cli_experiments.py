@@ -78,6 +78,13 @@ def simulate(
     seed: Annotated[
         int, typer.Option(help="Seed (trials depend only on seed, setting, index).")
     ] = 0,
+    workload: Annotated[
+        str,
+        typer.Option(
+            help="constant: q_i fixed; history: q_i(t) = q_i * (1 + 0.5 sum_k exp(-(t - t_k) / 3)) "
+            "over earlier queries (a history-aware workload model)."
+        ),
+    ] = "constant",
     as_json: JsonOpt = False,
 ) -> None:
     """Simulate one setting of the synthetic study and summarise the five metrics."""
@@ -92,8 +99,13 @@ def simulate(
         sel, alg = method.build()
     except ValueError as e:
         raise fail(str(e)) from None
+    if workload not in ("constant", "history"):
+        raise fail(f"unknown workload {workload!r} (choose from constant, history)")
+    from modularhil.sim.engine import HistoryWorkload
+
+    schedule = HistoryWorkload() if workload == "history" else None
     tic = time.perf_counter()
-    cols = run_trials(world, sel, alg, trials, seed)
+    cols = run_trials(world, sel, alg, trials, seed, schedule)
     wall = time.perf_counter() - tic
     stats = describe_all(cols)
     setting: dict[str, Any] = {
@@ -109,6 +121,7 @@ def simulate(
         "tau": tau,
         "lambda": lam,
         "eps": eps,
+        "workload": workload,
         "seed": seed,
     }
     if as_json:

@@ -17,7 +17,12 @@ from modularhil.calibration.dataset import (
 )
 from modularhil.calibration.intervals import IntervalCalibrator
 from modularhil.calibration.isotonic import IsotonicCalibrator
-from modularhil.calibration.mc_dropout import MCDropoutResult, mc_dropout, variance_confidence
+from modularhil.calibration.mc_dropout import (
+    MCDropoutResult,
+    mc_dropout,
+    torch_dropout_predictor,
+    variance_confidence,
+)
 from modularhil.calibration.metrics import brier_score, expected_calibration_error, reliability_bins
 from modularhil.calibration.temperature import TemperatureCalibrator
 
@@ -45,5 +50,6 @@ __all__ = [
     "mc_dropout",
     "parse_rows",
     "reliability_bins",
+    "torch_dropout_predictor",
     "variance_confidence",
 ]

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -57,3 +58,32 @@ def mc_dropout(
     mean = y.mean(axis=0)
     var = y.var(axis=0, ddof=0).reshape(n, -1).sum(axis=1)
     return MCDropoutResult(mean, var, variance_confidence(var, scale))
+
+
+def torch_dropout_predictor(
+    model: object, device: str = "cpu"
+) -> Callable[[npt.NDArray[np.float64]], npt.ArrayLike]:
+    """A numpy predictor from a torch module with its dropout layers left on.
+
+    The rest of the model stays in eval mode (batch norm etc. frozen), as MC dropout
+    needs; gradients are off. Needs torch (the ``clip`` extra pins torch==2.13.0).
+    """
+    try:
+        import torch
+    except ImportError:
+        raise ImportError(
+            "torch_dropout_predictor needs torch: pip install torch==2.13.0"
+        ) from None
+    net: Any = model
+    net.eval()
+    for layer in net.modules():
+        if isinstance(layer, torch.nn.modules.dropout._DropoutNd):
+            layer.train()
+
+    def predict(x: npt.NDArray[np.float64]) -> npt.ArrayLike:
+        with torch.no_grad():
+            out = net(torch.as_tensor(x, dtype=torch.float32, device=device))
+        result: npt.NDArray[np.float64] = out.detach().cpu().numpy().astype(np.float64)
+        return result
+
+    return predict

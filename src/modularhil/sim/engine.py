@@ -61,8 +61,10 @@ class LogicTrial:
 class LogicEpisode:
     """One play of a trial in the logic-gate world (an :class:`~modularhil.driver.EpisodeWorld`)."""
 
-    def __init__(self, trial: Trial | LogicTrial) -> None:
+    def __init__(self, trial: Trial | LogicTrial, workload: HistoryWorkload | None = None) -> None:
         lt = trial if isinstance(trial, LogicTrial) else LogicTrial(trial)
+        self.workload = workload
+        self.query_times: list[int] = []
         self.names = lt.names
         self.parents = lt.parents
         self.state_fed = lt.state_fed
@@ -100,9 +102,12 @@ class LogicEpisode:
 
     def view(self) -> SelectionView:
         self._view.t = self.t
+        if self.workload is not None:
+            self._view.cost = self.cost * self.workload.multiplier(self.t, self.query_times)
         return self._view
 
     def query(self, module: int, cost: float, compute_s: float) -> None:
+        self.query_times.append(self.t)
         truth = self._gate(module)
         if self.noise.random() >= self.expert_list[module]:
             truth = not truth
@@ -121,6 +126,27 @@ class LogicEpisode:
     def execute(self, compute_s: float) -> bool:
         self.t += 1
         return self.out[-1] is True  # the action module is last in topological order
+
+
+class HistoryWorkload:
+    """Time-varying query costs for the synthetic world: q_i(t) = q_i * m(t, history).
+
+    m is a :class:`~modularhil.workload.HistoryAwareWorkload` with intercept 1 and
+    weight ``scale`` on the recency sum sum_k exp(-(t - t_k) / tau) over earlier
+    queries: every query raises the cost of the next ones, and the effect fades.
+    """
+
+    def __init__(self, scale: float = 0.5, tau: float = 3.0) -> None:
+        from modularhil.workload import HistoryAwareWorkload, QueryType
+
+        self.scale, self.tau = float(scale), float(tau)
+        self._model = HistoryAwareWorkload({"intercept": 1.0, "recent": self.scale}, self.tau)
+        self._type = QueryType()
+
+    def multiplier(self, t: int, query_times: Sequence[int]) -> float:
+        from modularhil.workload import TimedQuery
+
+        return self._model.predict(self._type, t, [TimedQuery(self._type, k) for k in query_times])
 
 
 @dataclass(frozen=True, slots=True)
@@ -151,14 +177,16 @@ def play_trials(
     selector: ModuleSelector,
     algorithm: QueryingAlgorithm,
     horizon: int,
+    workload: HistoryWorkload | None = None,
 ) -> list[Outcome]:
     """Outcomes of playing each trial with one method: batched when the pair has a
-    batched form (:mod:`modularhil.sim.batched`), else one episode at a time."""
+    batched form (:mod:`modularhil.sim.batched`) and costs are static, else one
+    episode at a time."""
     from modularhil.sim.batched import run_batch, supports
 
-    if supports(selector, algorithm):
+    if workload is None and supports(selector, algorithm):
         return run_batch(trials, selector, algorithm, horizon)
-    return [drive(LogicEpisode(lt), selector, algorithm, horizon) for lt in trials]
+    return [drive(LogicEpisode(lt, workload), selector, algorithm, horizon) for lt in trials]
 
 
 def run_trials(
@@ -167,13 +195,16 @@ def run_trials(
     algorithm: QueryingAlgorithm,
     trials: int | Sequence[int],
     seed: int = 0,
+    workload: HistoryWorkload | None = None,
 ) -> dict[str, npt.NDArray[np.float64]]:
     """Play trials (a count, or explicit indices) of one cell; one array per metric."""
     indices = range(trials) if isinstance(trials, int) else trials
     horizon = horizon_for(setting)
     cols: dict[str, list[float]] = {m: [] for m in METRICS}
     lts = [LogicTrial(sample_trial(setting, seed, k)) for k in indices]
-    for k, outcome in zip(indices, play_trials(lts, selector, algorithm, horizon), strict=True):
+    for k, outcome in zip(
+        indices, play_trials(lts, selector, algorithm, horizon, workload), strict=True
+    ):
         for m, v in TrialResult(k, outcome).metrics().items():
             cols[m].append(v)
     return {m: np.asarray(v, dtype=np.float64) for m, v in cols.items()}
