@@ -1,0 +1,128 @@
+"""The execution model: does an attempt with this box, skill and parameters succeed?
+
+An attempt succeeds when the item under the box is of the intended food, the skill
+is that food's, and the parameters are within tolerance of the item's geometry, and
+then still fails with a small residual probability (the physical world). Parameters
+use the paper's (x1, y1, x2, y2) form: for skewering, the two points of the item's
+longer edge (interaction point = midpoint, fork angle = their direction); for
+twirling, two points around where to twirl; for scooping, start then end.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from modularhil.feeding.foods import FOODS, SKILLS
+from modularhil.feeding.plate import Box, Item, Plate
+from modularhil.feeding.png import write_png
+
+Params = tuple[float, float, float, float]
+RESIDUAL_FAILURE = 0.05
+ANGLE_TOLERANCE = math.radians(30)
+
+
+@dataclass(frozen=True)
+class AttemptResult:
+    success: bool
+    reason: str
+    item: int | None
+
+
+def correct_parameters(plate: Plate, item: Item, skill: str | None = None) -> Params:
+    """The reference parameters for ``item`` with ``skill`` (default: its food's skill)."""
+    skill = skill or FOODS[item.food].skill
+    x, y = item.center
+    a = item.axes[0]
+    if skill == "skewer":
+        dx, dy = math.cos(item.angle) * 0.5 * a, math.sin(item.angle) * 0.5 * a
+        return (x - dx, y - dy, x + dx, y + dy)
+    if skill == "twirl":
+        return (x - 0.3 * a, y, x + 0.3 * a, y)
+    # scoop: from the side away from the plate's centre towards it
+    ox, oy = x - plate.center[0], y - plate.center[1]
+    n = math.hypot(ox, oy) or 1.0
+    ux, uy = ox / n, oy / n
+    return (x + 0.6 * a * ux, y + 0.6 * a * uy, x - 0.6 * a * ux, y - 0.6 * a * uy)
+
+
+def parameters_ok(plate: Plate, item: Item, skill: str, params: Params) -> bool:
+    x1, y1, x2, y2 = params
+    mx, my = (x1 + x2) / 2, (y1 + y2) / 2
+    cx, cy = item.center
+    a, b = item.axes
+    if skill in ("skewer", "twirl"):
+        if math.hypot(mx - cx, my - cy) > max(6.0, 0.5 * b):
+            return False
+        if skill == "twirl":
+            return True
+        if math.hypot(x2 - x1, y2 - y1) < 1e-9:
+            return False
+        angle = math.atan2(y2 - y1, x2 - x1) % math.pi
+        diff = abs(angle - item.angle) % math.pi
+        return min(diff, math.pi - diff) <= ANGLE_TOLERANCE
+    sx, sy, ex, ey = correct_parameters(plate, item, "scoop")
+    tol = max(8.0, 0.5 * a)
+    return math.hypot(x1 - sx, y1 - sy) <= tol and math.hypot(x2 - ex, y2 - ey) <= tol
+
+
+def execute_attempt(
+    plate: Plate,
+    intended_food: str,
+    box: Box,
+    skill: str,
+    params: Params,
+    rng: np.random.Generator,
+    residual: float = RESIDUAL_FAILURE,
+) -> AttemptResult:
+    """Try to pick up ``intended_food`` with this box, skill and parameters."""
+    if skill not in SKILLS:
+        return AttemptResult(False, f"unknown skill {skill!r}", None)
+    item = plate.item_in_box(box)
+    if item is None:
+        return AttemptResult(False, "the box holds no food item", None)
+    if item.food != intended_food:
+        return AttemptResult(False, f"the box holds {item.food}, not {intended_food}", item.index)
+    if skill != FOODS[item.food].skill:
+        return AttemptResult(False, f"{skill} does not work for {item.food}", item.index)
+    if not parameters_ok(plate, item, skill, params):
+        return AttemptResult(False, "the skill parameters miss the item", item.index)
+    if rng.random() < residual:
+        return AttemptResult(False, "the item slipped off", item.index)
+    return AttemptResult(True, "acquired", item.index)
+
+
+def annotate(plate: Plate, box: Box, params: Params, success: bool | None = None) -> np.ndarray:
+    """The plate with the box (yellow), the two points (cyan) and the outcome (frame)."""
+    img = plate.image.copy()
+    h, w = img.shape[:2]
+    x1, y1, x2, y2 = (round(v) for v in box)
+    x1, x2 = sorted((max(0, min(w - 1, x1)), max(0, min(w - 1, x2))))
+    y1, y2 = sorted((max(0, min(h - 1, y1)), max(0, min(h - 1, y2))))
+    yellow = (255, 220, 0)
+    img[y1 : y1 + 2, x1 : x2 + 1] = yellow
+    img[max(y2 - 1, 0) : y2 + 1, x1 : x2 + 1] = yellow
+    img[y1 : y2 + 1, x1 : x1 + 2] = yellow
+    img[y1 : y2 + 1, max(x2 - 1, 0) : x2 + 1] = yellow
+    px1, py1, px2, py2 = params
+    for t in np.linspace(0, 1, 60):
+        lx, ly = int(px1 + t * (px2 - px1)), int(py1 + t * (py2 - py1))
+        if 0 <= lx < w and 0 <= ly < h:
+            img[ly, lx] = (0, 230, 230)
+    for px, py in ((px1, py1), (px2, py2)):
+        xi, yi = int(px), int(py)
+        img[max(0, yi - 3) : yi + 4, max(0, xi - 3) : xi + 4] = (0, 255, 255)
+    if success is not None:
+        c = (40, 200, 60) if success else (220, 40, 40)
+        img[:6], img[-6:], img[:, :6], img[:, -6:] = c, c, c, c
+    return img
+
+
+def write_attempt(
+    path: str | Path, plate: Plate, box: Box, params: Params, success: bool | None
+) -> Path:
+    """Write the annotated image of an attempt as a PNG for a person to look at."""
+    return write_png(path, annotate(plate, box, params, success))
