@@ -145,6 +145,7 @@ class _Episode:
         self.outputs: list[Any] = [None] * n
         self.conf = np.zeros(n)
         self.expert = self.g.expert_confidences
+        self.is_and = self.g.is_and  # fixed for the episode; the view reads it every step
         self.history: list[PastQuery] = []
         self.t = 0
 
@@ -196,7 +197,7 @@ class _Episode:
             names=self.g.order,
             confidence=self.conf.copy(),
             cost=self.g.costs(self.t, self.history),
-            is_and=self.g.is_and,
+            is_and=self.is_and,
             asked=self.cache.asked,
             expert_confidence=self.expert,
             t=self.t,

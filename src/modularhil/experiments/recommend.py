@@ -12,8 +12,7 @@ and then by Computation Time.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
-from typing import Any
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -73,7 +72,7 @@ class Scores:
 
 
 def score(world: WorldSetting, methods: list[Method], trials: int, seed: int) -> list[Scores]:
-    cols = play_world(_asdict(world), [m.to_dict() for m in methods], trials, seed)
+    cols = play_world(asdict(world), [m.to_dict() for m in methods], trials, seed)
     out = []
     for m, col in zip(methods, cols, strict=True):
         mean, se, med = {}, {}, {}
@@ -84,12 +83,6 @@ def score(world: WorldSetting, methods: list[Method], trials: int, seed: int) ->
             med[k] = float(np.median(v))
         out.append(Scores(m, mean, se, med))
     return out
-
-
-def _asdict(w: WorldSetting) -> dict[str, Any]:
-    from dataclasses import asdict
-
-    return asdict(w)
 
 
 def tied_best(rows: list[Scores], metric: str, values: str = "mean") -> list[Scores]:

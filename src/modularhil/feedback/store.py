@@ -101,6 +101,7 @@ class FeedbackStore:
         self.path = Path(path)
         self.approximate_from = approximate_from
         self._ann: dict[str, Any] = {}
+        self._dims: dict[str, int] = {}
         self._db = sqlite3.connect(self.path, timeout=timeout_s, isolation_level=None)
         self._db.execute("PRAGMA journal_mode=WAL")
         self._db.execute("PRAGMA synchronous=NORMAL")
@@ -145,11 +146,7 @@ class FeedbackStore:
         if not np.all(np.isfinite(vecs)) or np.any(norms == 0):
             raise ValueError("embeddings must be finite and not all zeros")
         unit = (vecs / norms).astype(np.float32)
-        dim = self._dim_of(module)
-        if dim is not None and dim != unit.shape[1]:
-            raise ValueError(
-                f"module {module!r} stores {dim}-dimensional embeddings, got {unit.shape[1]}"
-            )
+        self._check_dim(module, unit.shape[1])
         now = time.time()
         with self._db:
             self._db.execute("BEGIN")
@@ -172,13 +169,7 @@ class FeedbackStore:
         session: str | None,
         created: float | None,
     ) -> int:
-        if not module:
-            raise ValueError("module must be a non-empty name")
-        dim = self._dim_of(module)
-        if dim is not None and dim != vec.size:
-            raise ValueError(
-                f"module {module!r} stores {dim}-dimensional embeddings, got {vec.size}"
-            )
+        self._check_dim(module, vec.size)
         stamp = time.time() if created is None else float(created)
         cur = self._db.execute(
             "INSERT INTO feedback (module, dim, embedding, output, label, created, session) "
@@ -190,6 +181,19 @@ class FeedbackStore:
         if idx is not None and idx.last_id == new_id - 1:
             idx.extend([new_id], [vec])  # fast path; otherwise refreshed on the next search
         return new_id
+
+    def _check_dim(self, module: str, dim: int) -> None:
+        """A module's embeddings all have the dimension of its first one."""
+        if not module:
+            raise ValueError("module must be a non-empty name")
+        known = self._dims.get(module)
+        if known is None:
+            known = self._dim_of(module)
+            if known is None:
+                return
+            self._dims[module] = known  # fixed once set, so safe to remember
+        if known != dim:
+            raise ValueError(f"module {module!r} stores {known}-dimensional embeddings, got {dim}")
 
     def _dim_of(self, module: str) -> int | None:
         row = self._db.execute(

@@ -44,18 +44,8 @@ class LogicTrial:
         self.expert_list = self.expert.tolist()
         self.cost = g.costs()
         self.graph = g
-        self.initial = self._forward()
-
-    def _forward(self) -> list[bool]:
-        """Every module's output before any answer (the same for every method)."""
-        out = [False] * self.n
-        for i in range(self.n):
-            if self.correct[i]:
-                if self.is_and_list[i]:
-                    out[i] = all(out[p] for p in self.parents[i])
-                else:
-                    out[i] = self.state_fed[i] or any(out[p] for p in self.parents[i])
-        return out
+        # Every module's output before any answer (the same for every method).
+        self.initial = list(g.evaluate_gates(trial.correct).values())
 
 
 class LogicEpisode:
