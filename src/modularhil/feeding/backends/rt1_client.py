@@ -1,0 +1,285 @@
+"""M4 as an HTTP client for an RT-1-style skill-parameter server, plus a tiny server.
+
+The paper's M4 is RT-1 with a regression head, made stochastic with Monte Carlo
+dropout (16 passes); the model lives wherever the lab runs it, so the client speaks
+a small JSON protocol (standard library only) and :func:`serve_params_model` wraps
+any Python predict function in a server that speaks it.
+
+Wire protocol (JSON over HTTP)::
+
+    POST {base_url}/predict
+    {"skill": "skewer" | "scoop" | "twirl",
+     "image": "<base64 PNG of the crop, RGB 8-bit>",
+     "box": [x1, y1, x2, y2],          # where the crop lies, image pixels
+     "image_size": [h, w],             # the whole image
+     "passes": 16}                     # MC-dropout forward passes
+
+    200 -> exactly one of
+    {"params": [x1, y1, x2, y2], "variance": v}    # crop pixels: the mean over the
+                                                   # passes; v >= 0 as defined below
+    {"samples": [[x1, y1, x2, y2], ...]}           # one row per pass, crop pixels
+
+    >= 400 -> {"error": "..."}  (any body; the client reports it)
+
+From ``samples`` the client computes the mean itself and the variance as the
+population variance of each output, with x divided by the crop width and y by the
+crop height first, summed over the four outputs (the same number a server sending
+``variance`` must report). Replies that are not 4 finite numbers, or a negative or
+non-finite variance, raise :class:`~modularhil.feeding.backends.errors.BackendError`.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import math
+import struct
+import threading
+import zlib
+from collections.abc import Callable
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from typing import Any, TypeGuard
+
+import numpy as np
+import numpy.typing as npt
+
+from modularhil.feeding.backends.base import U8, Box, ParamsPrediction
+from modularhil.feeding.backends.errors import BackendError, post_json
+from modularhil.feeding.foods import SKILLS
+from modularhil.feeding.png import encode_png
+
+F64 = npt.NDArray[np.float64]
+PredictFn = Callable[[str, U8, Box, tuple[int, int], int], ParamsPrediction | npt.ArrayLike]
+"""(skill, crop, box, image_size, passes) -> a ParamsPrediction, or the per-pass
+samples as an array of shape (passes, 4) in crop pixels."""
+
+
+def _is_number(v: object) -> TypeGuard[int | float]:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def _four_finite(value: object) -> bool:
+    return (
+        isinstance(value, list)
+        and len(value) == 4
+        and all(_is_number(v) and math.isfinite(v) for v in value)
+    )
+
+
+def samples_to_prediction(samples: npt.ArrayLike, crop_size: tuple[int, int]) -> ParamsPrediction:
+    """Mean (crop pixels) and the summed population variance in crop-normalised units
+    of per-pass outputs of shape (passes, 4); ``crop_size`` is (h, w)."""
+    s = np.asarray(samples, dtype=np.float64)
+    if s.ndim != 2 or s.shape[0] < 1 or s.shape[1] != 4 or not np.all(np.isfinite(s)):
+        raise ValueError(f"expected finite samples of shape (passes, 4), got shape {s.shape}")
+    h, w = crop_size
+    scale = np.array([w, h, w, h], dtype=np.float64)
+    mean = s.mean(axis=0)
+    variance = float((s / scale).var(axis=0).sum())
+    return ParamsPrediction(
+        (float(mean[0]), float(mean[1]), float(mean[2]), float(mean[3])), variance
+    )
+
+
+class RT1ParamsBackend:
+    """M4 over HTTP: skill + crop -> parameters in crop pixels and their variance."""
+
+    def __init__(self, base_url: str, passes: int = 16, timeout_s: float = 60.0) -> None:
+        if passes < 1:
+            raise ValueError(f"passes must be >= 1, got {passes}")
+        self.base_url = base_url.rstrip("/")
+        self.url = self.base_url + "/predict"
+        self.passes = passes
+        self.timeout_s = timeout_s
+
+    def predict(
+        self, skill: str, crop: U8, box: Box, image_size: tuple[int, int]
+    ) -> ParamsPrediction:
+        if skill not in SKILLS:
+            raise ValueError(f"unknown skill {skill!r}; expected one of {SKILLS}")
+        a = np.asarray(crop)
+        if a.ndim != 3 or a.shape[2] != 3 or a.shape[0] < 1 or a.shape[1] < 1:
+            raise ValueError(f"expected an (H, W, 3) crop, got shape {a.shape}")
+        payload = {
+            "skill": skill,
+            "image": base64.b64encode(encode_png(a)).decode("ascii"),
+            "box": [float(v) for v in box],
+            "image_size": [int(image_size[0]), int(image_size[1])],
+            "passes": self.passes,
+        }
+        reply = post_json(self.url, payload, self.timeout_s)
+        return self._parse(reply, (int(a.shape[0]), int(a.shape[1])))
+
+    def _parse(self, reply: dict[str, Any], crop_size: tuple[int, int]) -> ParamsPrediction:
+        has_params, has_samples = "params" in reply, "samples" in reply
+        if has_params == has_samples:
+            raise BackendError(
+                f"{self.url}: reply must hold exactly one of 'params' (+ 'variance') or "
+                f"'samples', got keys {sorted(reply)}"
+            )
+        if has_samples:
+            samples = reply["samples"]
+            if (
+                not isinstance(samples, list)
+                or not samples
+                or not all(_four_finite(row) for row in samples)
+            ):
+                raise BackendError(
+                    f"{self.url}: 'samples' must be a non-empty list of 4 finite numbers each"
+                )
+            return samples_to_prediction(samples, crop_size)
+        params, variance = reply["params"], reply.get("variance")
+        if not _four_finite(params):
+            raise BackendError(f"{self.url}: 'params' must be 4 finite numbers, got {params!r}")
+        if not _is_number(variance) or not math.isfinite(variance) or variance < 0:
+            raise BackendError(
+                f"{self.url}: 'variance' must be a finite number >= 0, got {variance!r}"
+            )
+        p = [float(v) for v in params]
+        return ParamsPrediction((p[0], p[1], p[2], p[3]), float(variance))
+
+
+# --- the reference server ---------------------------------------------------------
+
+
+def _unfilter(rows: bytes, h: int, w: int, bpp: int) -> npt.NDArray[np.uint8]:
+    """Undo PNG's per-row filters (none, sub, up, average, Paeth)."""
+    stride = w * bpp
+    out = np.zeros((h, stride), dtype=np.int64)
+    prev = np.zeros(stride, dtype=np.int64)
+    for y in range(h):
+        start = y * (stride + 1)
+        kind = rows[start]
+        line = np.frombuffer(rows, dtype=np.uint8, count=stride, offset=start + 1).astype(np.int64)
+        if kind == 0:
+            cur = line
+        elif kind == 2:
+            cur = (line + prev) & 0xFF
+        elif kind in (1, 3, 4):
+            cur = line.copy()
+            for x in range(stride):
+                left = int(cur[x - bpp]) if x >= bpp else 0
+                up = int(prev[x])
+                if kind == 1:
+                    pred = left
+                elif kind == 3:
+                    pred = (left + up) // 2
+                else:
+                    up_left = int(prev[x - bpp]) if x >= bpp else 0
+                    p = left + up - up_left
+                    pa, pb, pc = abs(p - left), abs(p - up), abs(p - up_left)
+                    pred = left if pa <= pb and pa <= pc else up if pb <= pc else up_left
+                cur[x] = (int(cur[x]) + pred) & 0xFF
+        else:
+            raise ValueError(f"bad PNG filter type {kind}")
+        out[y] = cur
+        prev = cur
+    return out.astype(np.uint8).reshape(h, w, bpp)
+
+
+def decode_png(data: bytes) -> U8:
+    """An 8-bit RGB or RGBA, non-interlaced PNG -> (H, W, 3) uint8 (alpha dropped).
+    Enough for the crops clients send, without Pillow on the server."""
+    if data[:8] != b"\x89PNG\r\n\x1a\n":
+        raise ValueError("not a PNG")
+    pos, idat, header = 8, b"", None
+    while pos + 8 <= len(data):
+        (length,) = struct.unpack(">I", data[pos : pos + 4])
+        kind, body = data[pos + 4 : pos + 8], data[pos + 8 : pos + 8 + length]
+        pos += 12 + length
+        if kind == b"IHDR":
+            header = struct.unpack(">IIBBBBB", body)
+        elif kind == b"IDAT":
+            idat += body
+        elif kind == b"IEND":
+            break
+    if header is None:
+        raise ValueError("PNG without IHDR")
+    w, h, depth, colour, _, _, interlace = header
+    if depth != 8 or colour not in (2, 6) or interlace:
+        raise ValueError(
+            f"only 8-bit RGB/RGBA non-interlaced PNGs are supported "
+            f"(depth {depth}, colour type {colour}, interlace {interlace})"
+        )
+    bpp = 3 if colour == 2 else 4
+    rows = zlib.decompress(idat)
+    if len(rows) != h * (w * bpp + 1):
+        raise ValueError("PNG data does not match its size")
+    return np.ascontiguousarray(_unfilter(rows, h, w, bpp)[..., :3])
+
+
+def _parse_request(body: dict[str, Any]) -> tuple[str, U8, Box, tuple[int, int], int]:
+    skill: Any = body.get("skill")
+    image: Any = body.get("image")
+    box: Any = body.get("box")
+    size: Any = body.get("image_size")
+    passes: Any = body.get("passes", 16)
+    if skill not in SKILLS:
+        raise ValueError(f"'skill' must be one of {SKILLS}, got {skill!r}")
+    if not isinstance(image, str):
+        raise ValueError("'image' must be a base64 PNG string")
+    if not _four_finite(box):
+        raise ValueError(f"'box' must be 4 finite numbers, got {box!r}")
+    if not (isinstance(size, list) and len(size) == 2 and all(isinstance(v, int) for v in size)):
+        raise ValueError(f"'image_size' must be [h, w] integers, got {size!r}")
+    if not isinstance(passes, int) or isinstance(passes, bool) or passes < 1:
+        raise ValueError(f"'passes' must be an integer >= 1, got {passes!r}")
+    crop = decode_png(base64.b64decode(image, validate=True))
+    b = [float(v) for v in box]
+    return str(skill), crop, (b[0], b[1], b[2], b[3]), (size[0], size[1]), passes
+
+
+def _reply_for(result: ParamsPrediction | npt.ArrayLike) -> dict[str, Any]:
+    if isinstance(result, ParamsPrediction):
+        return {"params": list(result.params), "variance": result.variance}
+    return {"samples": np.asarray(result, dtype=np.float64).tolist()}
+
+
+def serve_params_model(
+    predict_fn: PredictFn, host: str = "127.0.0.1", port: int = 0
+) -> ThreadingHTTPServer:
+    """Serve ``predict_fn`` on the protocol above, in a daemon thread; port 0 picks a
+    free one (``server.server_address[1]``). Stop with ``shutdown()`` then
+    ``server_close()``. A bad request gets HTTP 400, an exception in ``predict_fn``
+    HTTP 500, each with ``{"error": ...}``."""
+
+    class Handler(BaseHTTPRequestHandler):
+        def _send(self, status: int, body: dict[str, Any]) -> None:
+            raw = json.dumps(body).encode("utf-8")
+            self.send_response(status)
+            self.send_header("Content-Type", "application/json")
+            self.send_header("Content-Length", str(len(raw)))
+            self.end_headers()
+            self.wfile.write(raw)
+
+        def do_POST(self) -> None:
+            if self.path.rstrip("/") != "/predict":
+                self._send(404, {"error": f"no such endpoint {self.path}; POST /predict"})
+                return
+            try:
+                length = int(self.headers.get("Content-Length", "0"))
+                body = json.loads(self.rfile.read(length))
+                if not isinstance(body, dict):
+                    raise ValueError("request must be a JSON object")
+                args = _parse_request(body)
+            except (ValueError, TypeError, zlib.error, struct.error) as e:
+                self._send(400, {"error": f"bad request: {e}"})
+                return
+            try:
+                reply = _reply_for(predict_fn(*args))
+            except Exception as e:
+                self._send(500, {"error": f"{type(e).__name__}: {e}"})
+                return
+            self._send(200, reply)
+
+        def log_message(self, format: str, *args: Any) -> None:
+            """Quiet: a lab's server logs through its own predict_fn if it wants to."""
+
+    server = ThreadingHTTPServer((host, port), Handler)
+    threading.Thread(
+        target=server.serve_forever,
+        kwargs={"poll_interval": 0.05},  # so shutdown() returns promptly
+        name="rt1-params-server",
+        daemon=True,
+    ).start()
+    return server
