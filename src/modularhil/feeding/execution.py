@@ -11,8 +11,10 @@ twirling, two points around where to twirl; for scooping, start then end.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -126,3 +128,47 @@ def write_attempt(
 ) -> Path:
     """Write the annotated image of an attempt as a PNG for a person to look at."""
     return write_png(path, annotate(plate, box, params, success))
+
+
+def _four(values: Sequence[Any]) -> tuple[float, float, float, float]:
+    a, b, c, d = (float(v) for v in values)
+    return a, b, c, d
+
+
+class PlateExecutor:
+    """The :class:`~modularhil.recovery.Executor` of the plate world: runs the action
+    module's output (food, box, skill, params) with :func:`execute_attempt`, keeps
+    every result, and optionally writes each attempt's annotated image."""
+
+    def __init__(
+        self,
+        plate: Plate,
+        rng: np.random.Generator,
+        images: str | Path | None = None,
+        prefix: str = "attempt",
+        residual: float = RESIDUAL_FAILURE,
+    ) -> None:
+        self.plate = plate
+        self.rng = rng
+        self.images = Path(images) if images is not None else None
+        self.prefix = prefix
+        self.residual = residual
+        self.results: list[AttemptResult] = []
+        self.written: list[Path] = []
+
+    def execute(self, action: Mapping[str, Any] | None) -> bool:
+        a = action or {}
+        box, params, skill, food = a.get("box"), a.get("params"), a.get("skill"), a.get("food")
+        if box is None or params is None or not skill or not food:
+            result = AttemptResult(False, "the pipeline produced no complete action", None)
+        else:
+            b, p = _four(box), _four(params)
+            result = execute_attempt(
+                self.plate, str(food), b, str(skill), p, self.rng, self.residual
+            )
+            if self.images is not None:
+                self.images.mkdir(parents=True, exist_ok=True)
+                path = self.images / f"{self.prefix}-{len(self.results) + 1}.png"
+                self.written.append(write_attempt(path, self.plate, b, p, result.success))
+        self.results.append(result)
+        return result.success

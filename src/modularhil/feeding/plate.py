@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 import zlib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import numpy.typing as npt
@@ -48,6 +48,8 @@ class Plate:
     items: list[Item]
     center: tuple[float, float]
     radius: float
+    plate_colour: tuple[int, int, int] = (238, 236, 230)
+    """The bare plate's colour under this plate's lighting (fills picked-up items)."""
 
     @property
     def foods(self) -> tuple[str, ...]:
@@ -75,6 +77,29 @@ class Plate:
         if item.visible == 0 or counts[best] < min_fraction * item.visible:
             return None
         return item
+
+    def without(self, index: int) -> Plate:
+        """The plate after item ``index`` was picked up: its pixels show the plate
+        again (items it covered stay as they were drawn), and it is no longer visible."""
+        if not 0 <= index < len(self.items):
+            raise IndexError(f"plate has no item {index}")
+        gone = self.labels == index
+        image = self.image.copy()
+        image[gone] = self.plate_colour
+        labels = self.labels.copy()
+        labels[gone] = -1
+        items = list(self.items)
+        items[index] = replace(items[index], visible=0)
+        return Plate(
+            self.name,
+            self.seed,
+            image,
+            labels,
+            items,
+            self.center,
+            self.radius,
+            self.plate_colour,
+        )
 
     def crop(self, box: Box) -> U8:
         h, w = self.labels.shape
@@ -188,4 +213,6 @@ def generate_plate(
         else:
             bbox = (int(x), int(y), int(x) + 1, int(y) + 1)
         items.append(Item(idx, food, (x, y), (a, b), ang, bbox, int(xs.size)))
-    return Plate(name, seed, img, labels, items, (cx, cy), radius)
+    bare = np.clip(np.array((238.0, 236.0, 230.0)) * light[int(cy), int(cx)], 0, 255)
+    colour = (int(bare[0]), int(bare[1]), int(bare[2]))
+    return Plate(name, seed, img, labels, items, (cx, cy), radius, colour)

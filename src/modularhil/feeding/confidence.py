@@ -1,0 +1,87 @@
+"""The four modules' confidence layer: one interval calibrator per module.
+
+The paper calibrates every module with its interval rule (binary confidences) and,
+in the heterogeneity study, uses c*/c_max for M1-M3 instead. One
+:class:`ModuleConfidences` holds the four fitted calibrators and answers both; it is
+saved as JSON (the fitted intervals are plain numbers), and the package ships one
+fitted on the plate world (see :mod:`modularhil.feeding.calibration_data`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Mapping
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from modularhil.calibration import IntervalCalibrator
+
+MODULES = ("food_type", "bounding_box", "skill", "skill_parameters")
+"""M1-M4 in pipeline order (the graph's module names)."""
+DIRECTIONS = {
+    "food_type": "higher",
+    "bounding_box": "higher",
+    "skill": "higher",
+    "skill_parameters": "lower",  # MC-dropout variance: smaller is surer
+}
+SHIPPED = "feeding_calibration.json"
+
+
+class ModuleConfidences:
+    """Raw module score -> confidence, by the paper's interval rule or normalised."""
+
+    def __init__(self, calibrators: Mapping[str, IntervalCalibrator]) -> None:
+        missing = [m for m in MODULES if m not in calibrators]
+        if missing:
+            raise ValueError(f"no calibrator for module {missing[0]!r}")
+        for m in MODULES:
+            if calibrators[m].direction != DIRECTIONS[m]:
+                raise ValueError(f"module {m!r}: calibrator direction must be {DIRECTIONS[m]!r}")
+        self.calibrators = dict(calibrators)
+
+    def binary(self, module: str, score: float) -> float:
+        """The paper's calibrated confidence: 0 or 1."""
+        return float(self.calibrators[module].transform([score])[0])
+
+    def normalised(self, module: str, score: float) -> float:
+        """c*/c_max (or c_min/c* for variance), clipped to [0, 1] (heterogeneity study)."""
+        return float(self.calibrators[module].normalised([score])[0])
+
+    def to_dict(self) -> dict[str, Any]:
+        return {m: self.calibrators[m].to_dict() for m in MODULES}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> ModuleConfidences:
+        cals = {}
+        for m in MODULES:
+            if m not in data:
+                raise ValueError(f"calibration file has no entry for module {m!r}")
+            d = data[m]
+            cal = IntervalCalibrator.from_params(d["params"], d.get("direction", DIRECTIONS[m]))
+            cal.module = m
+            cals[m] = cal
+        return cls(cals)
+
+    def save(self, path: str | Path) -> Path:
+        p = Path(path)
+        tmp = p.with_name(p.name + ".tmp")
+        tmp.write_text(json.dumps(self.to_dict(), indent=2) + "\n", encoding="utf-8")
+        os.replace(tmp, p)
+        return p
+
+    @classmethod
+    def load(cls, path: str | Path | None = None) -> ModuleConfidences:
+        """A saved calibration; None loads the one shipped with the package."""
+        if path is None:
+            text = resources.files("modularhil").joinpath("data", SHIPPED).read_text()
+        else:
+            p = Path(path)
+            if not p.exists():
+                raise FileNotFoundError(f"{p}: no such calibration file")
+            text = p.read_text()
+        return cls.from_dict(json.loads(text))
+
+    def describe(self) -> dict[str, dict[str, Any]]:
+        return {m: self.calibrators[m].params() for m in MODULES}

@@ -1,0 +1,206 @@
+"""The session log: every event of a feeding session in one SQLite file (WAL).
+
+One schema serves real sessions and the simulated study alike, so the same analysis
+reads both. A *session* is one participant eating one plate with one method; its
+*events* are the recovery loop's events (each forward pass with confidences, query,
+answer, execution, outcome), written and committed as they happen; *bites* hold the
+per-bite outcome; *questionnaires* the four Likert answers after each method block
+(NULL in the simulated study, which has no subjective scores).
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import time
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+from typing import Any
+
+from modularhil.events import Event
+
+SCHEMA_VERSION = 1
+SCHEMA = """
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS sessions (
+    id TEXT PRIMARY KEY,
+    study TEXT,
+    participant TEXT NOT NULL,
+    method TEXT NOT NULL,
+    plate TEXT NOT NULL,
+    plate_seed INTEGER,
+    interface TEXT NOT NULL,
+    heterogeneity INTEGER NOT NULL DEFAULT 0,
+    block INTEGER,
+    started REAL NOT NULL,
+    ended REAL,
+    status TEXT NOT NULL DEFAULT 'running',
+    config TEXT
+);
+CREATE TABLE IF NOT EXISTS events (
+    session TEXT NOT NULL REFERENCES sessions(id),
+    seq INTEGER NOT NULL,
+    bite INTEGER NOT NULL,
+    kind TEXT NOT NULL,
+    t INTEGER NOT NULL,
+    at REAL NOT NULL,
+    data TEXT NOT NULL,
+    PRIMARY KEY (session, seq)
+);
+CREATE TABLE IF NOT EXISTS bites (
+    session TEXT NOT NULL REFERENCES sessions(id),
+    bite INTEGER NOT NULL,
+    success INTEGER NOT NULL,
+    queries INTEGER NOT NULL,
+    executions INTEGER NOT NULL,
+    query_cost REAL NOT NULL,
+    reason TEXT,
+    PRIMARY KEY (session, bite)
+);
+CREATE TABLE IF NOT EXISTS questionnaires (
+    study TEXT NOT NULL DEFAULT '',
+    participant TEXT NOT NULL,
+    method TEXT NOT NULL,
+    mental_physical_demand INTEGER CHECK (mental_physical_demand BETWEEN 1 AND 5),
+    effort INTEGER CHECK (effort BETWEEN 1 AND 5),
+    subjective_success INTEGER CHECK (subjective_success BETWEEN 1 AND 5),
+    satisfaction INTEGER CHECK (satisfaction BETWEEN 1 AND 5),
+    at REAL NOT NULL,
+    PRIMARY KEY (study, participant, method)
+);
+"""
+LIKERT = ("mental_physical_demand", "effort", "subjective_success", "satisfaction")
+
+
+class SessionLog:
+    """Append-only writer/reader of the session database; each write is committed."""
+
+    def __init__(self, path: str | Path, timeout_s: float = 30.0) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.db = sqlite3.connect(self.path, timeout=timeout_s, isolation_level=None)
+        self.db.execute("PRAGMA journal_mode=WAL")
+        self.db.execute("PRAGMA synchronous=NORMAL")
+        self.db.executescript(SCHEMA)
+        self.db.execute(
+            "INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),)
+        )
+
+    def close(self) -> None:
+        self.db.close()
+
+    def __enter__(self) -> SessionLog:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- writing -----------------------------------------------------------------
+    def start_session(
+        self,
+        session: str,
+        *,
+        participant: str,
+        method: str,
+        plate: str,
+        interface: str,
+        plate_seed: int | None = None,
+        study: str | None = None,
+        heterogeneity: bool = False,
+        block: int | None = None,
+        config: Mapping[str, Any] | None = None,
+    ) -> None:
+        self.db.execute(
+            "INSERT INTO sessions (id, study, participant, method, plate, plate_seed, interface,"
+            " heterogeneity, block, started, config) VALUES (?,?,?,?,?,?,?,?,?,?,?)",
+            (
+                session,
+                study,
+                participant,
+                method,
+                plate,
+                plate_seed,
+                interface,
+                int(heterogeneity),
+                block,
+                time.time(),
+                json.dumps(dict(config or {})),
+            ),
+        )
+
+    def event(self, session: str, bite: int, event: Event) -> None:
+        """Record one loop event (call it from the loop's ``on_event``)."""
+        d = event.to_dict()
+        self.db.execute(
+            "INSERT INTO events (session, seq, bite, kind, t, at, data) VALUES "
+            "(?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM events WHERE session = ?), ?, ?, ?, ?, ?)",
+            (session, session, bite, event.kind, event.t, event.at, json.dumps(d)),
+        )
+
+    def bite(
+        self,
+        session: str,
+        bite: int,
+        *,
+        success: bool,
+        queries: int,
+        executions: int,
+        query_cost: float,
+        reason: str = "",
+    ) -> None:
+        self.db.execute(
+            "INSERT INTO bites VALUES (?,?,?,?,?,?,?)",
+            (session, bite, int(success), queries, executions, float(query_cost), reason),
+        )
+
+    def end_session(self, session: str, status: str = "completed") -> None:
+        self.db.execute(
+            "UPDATE sessions SET ended = ?, status = ? WHERE id = ?", (time.time(), status, session)
+        )
+
+    def questionnaire(
+        self,
+        participant: str,
+        method: str,
+        scores: Mapping[str, int | None],
+        study: str | None = None,
+    ) -> None:
+        """The four Likert answers (1-5, or None where not asked) after a method block."""
+        unknown = set(scores) - set(LIKERT)
+        if unknown:
+            raise ValueError(f"unknown questionnaire item {sorted(unknown)[0]!r}")
+        values = []
+        for k in LIKERT:
+            v = scores.get(k)
+            if v is not None and (isinstance(v, bool) or v not in (1, 2, 3, 4, 5)):
+                raise ValueError(f"{k} must be an integer from 1 to 5, got {v!r}")
+            values.append(v)
+        self.db.execute(
+            "INSERT OR REPLACE INTO questionnaires VALUES (?,?,?,?,?,?,?,?)",
+            (study or "", participant, method, *values, time.time()),
+        )
+
+    # -- reading -------------------------------------------------------------------
+    def sessions(self) -> list[dict[str, Any]]:
+        cur = self.db.execute("SELECT * FROM sessions ORDER BY started, id")
+        cols = [c[0] for c in cur.description]
+        return [dict(zip(cols, row, strict=True)) for row in cur]
+
+    def bites(self) -> list[dict[str, Any]]:
+        cur = self.db.execute(
+            "SELECT s.study, s.participant, s.method, s.plate, s.heterogeneity, b.* "
+            "FROM bites b JOIN sessions s ON s.id = b.session ORDER BY s.started, b.bite"
+        )
+        cols = [c[0] for c in cur.description]
+        return [dict(zip(cols, row, strict=True)) for row in cur]
+
+    def events(self, session: str) -> Iterator[dict[str, Any]]:
+        for (data,) in self.db.execute(
+            "SELECT data FROM events WHERE session = ? ORDER BY seq", (session,)
+        ):
+            yield json.loads(data)
+
+    def questionnaires(self) -> list[dict[str, Any]]:
+        cur = self.db.execute("SELECT * FROM questionnaires ORDER BY study, participant, method")
+        cols = [c[0] for c in cur.description]
+        return [dict(zip(cols, row, strict=True)) for row in cur]

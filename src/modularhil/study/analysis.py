@@ -1,0 +1,128 @@
+"""Study analysis: the paper's objective metrics per method and plate, and the
+Wilcoxon signed-rank tests between methods across participants.
+
+Input is one row per bite (participant, method, plate, success, queries,
+executions), as the session log's ``bites`` table holds for real and simulated
+sessions alike. A participant's metric for a plate is (1/B) sum over its B bites
+(appendix "User Study Metrics"); over several plates, the participant's value is the
+mean of their plates' values. Means and sds (ddof=1; null for one participant) are
+over participants; a test pairs the participants who did both methods, and its p is
+null when every paired difference is zero (DESIGN.md §3b).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from collections.abc import Iterable, Mapping, Sequence
+from itertools import combinations
+from typing import Any
+
+import numpy as np
+
+METRICS = ("queries_per_plate", "executions_per_plate", "successful_bites_per_plate")
+SUBJECTIVE = ("mental_physical_demand", "effort", "subjective_success", "satisfaction")
+ALPHA = 0.05
+
+
+def per_plate(rows: Iterable[Mapping[str, Any]]) -> dict[tuple[str, str, str], dict[str, float]]:
+    """(participant, method, plate) -> the three metrics over that plate's bites."""
+    acc: dict[tuple[str, str, str], list[Mapping[str, Any]]] = defaultdict(list)
+    for r in rows:
+        acc[(str(r["participant"]), str(r["method"]), str(r["plate"]))].append(r)
+    out = {}
+    for key, bites in acc.items():
+        n = len(bites)
+        out[key] = {
+            "queries_per_plate": sum(int(b["queries"]) for b in bites) / n,
+            "executions_per_plate": sum(int(b["executions"]) for b in bites) / n,
+            "successful_bites_per_plate": sum(bool(b["success"]) for b in bites) / n,
+        }
+    return out
+
+
+def _describe(values: Sequence[float]) -> dict[str, float | int | None]:
+    a = np.asarray(values, dtype=float)
+    return {
+        "mean": float(a.mean()) if a.size else None,
+        "sd": float(a.std(ddof=1)) if a.size > 1 else None,
+        "n": int(a.size),
+    }
+
+
+def wilcoxon(a: Sequence[float], b: Sequence[float]) -> tuple[float | None, float | None]:
+    """Two-sided Wilcoxon signed-rank test of paired samples; (None, None) when every
+    difference is zero (the test is undefined)."""
+    from scipy.stats import wilcoxon as _w
+
+    d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
+    if d.size == 0 or np.all(d == 0):
+        return None, None
+    res = _w(np.asarray(a, float), np.asarray(b, float), zero_method="wilcox")
+    stat, p = float(res.statistic), float(res.pvalue)
+    return stat, (None if math.isnan(p) else p)
+
+
+def summarise(
+    rows: Iterable[Mapping[str, Any]],
+    methods: Sequence[str] | None = None,
+    metrics: Sequence[str] = METRICS,
+    values: Mapping[tuple[str, str, str], Mapping[str, float]] | None = None,
+) -> dict[str, Any]:
+    """``{"methods": {...}, "plates": {...}, "tests": [...]}`` over all plates and per
+    plate. ``values`` may add per-(participant, method, plate) scores (e.g. Likert)."""
+    table = dict(per_plate(rows))
+    if values:
+        for key, extra in values.items():
+            table.setdefault(key, {}).update(extra)
+    names = list(methods) if methods else sorted({k[1] for k in table})
+    plates = sorted({k[2] for k in table})
+    out: dict[str, Any] = _block(table, names, metrics, plates)
+    out["plates"] = {p: _block(table, names, metrics, [p]) for p in plates}
+    return out
+
+
+def _block(
+    table: Mapping[tuple[str, str, str], Mapping[str, float]],
+    methods: Sequence[str],
+    metrics: Sequence[str],
+    plates: Sequence[str],
+) -> dict[str, Any]:
+    # participant -> method -> metric -> mean over the given plates
+    by: dict[str, dict[str, dict[str, float]]] = defaultdict(dict)
+    for m in methods:
+        parts = sorted({k[0] for k in table if k[1] == m and k[2] in plates})
+        for part in parts:
+            cells = [table[(part, m, p)] for p in plates if (part, m, p) in table]
+            by[part][m] = {
+                x: float(np.mean([c[x] for c in cells if c.get(x) is not None]))
+                for x in metrics
+                if any(c.get(x) is not None for c in cells)
+            }
+    result: dict[str, Any] = {"methods": {}, "tests": []}
+    for m in methods:
+        result["methods"][m] = {
+            x: _describe([by[p][m][x] for p in by if m in by[p] and x in by[p][m]]) for x in metrics
+        }
+    for a, b in combinations(methods, 2):
+        for x in metrics:
+            pairs = [
+                (by[p][a][x], by[p][b][x])
+                for p in sorted(by)
+                if a in by[p] and b in by[p] and x in by[p][a] and x in by[p][b]
+            ]
+            if not pairs:
+                continue
+            stat, p = wilcoxon([u for u, _ in pairs], [v for _, v in pairs])
+            result["tests"].append(
+                {
+                    "a": a,
+                    "b": b,
+                    "metric": x,
+                    "n": len(pairs),
+                    "statistic": stat,
+                    "p": p,
+                    "significant": p is not None and p < ALPHA,
+                }
+            )
+    return result
