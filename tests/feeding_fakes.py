@@ -54,7 +54,7 @@ def fake_backends(**kw) -> Backends:
 
 def fake_confidences() -> ModuleConfidences:
     """I_top = [70, 100] and I_second = [0, 20] for labels; detector successes [0.6, 1.0];
-    variance successes [0, 0.005] and failures [0.01, 0.05]."""
+    log10 variance successes [-4, -2.5] and failures [-2, -1]."""
     cals = {}
     for m in MODULES:
         c = IntervalCalibrator(DIRECTIONS[m])
@@ -63,7 +63,7 @@ def fake_confidences() -> ModuleConfidences:
         elif m == "bounding_box":
             c.fit_scores([0.6, 1.0], [0.1, 0.3])
         else:
-            c.fit_scores([0.0, 0.005], [0.01, 0.05])
+            c.fit_scores([-4.0, -2.5], [-2.0, -1.0])  # log10 variance
         c.module = m
         cals[m] = c
     return ModuleConfidences(cals)

@@ -8,7 +8,7 @@ from feeding_fakes import FixedFood, FixedSkill, fake_backends, fake_confidences
 
 from modularhil.events import QueryEvent
 from modularhil.feedback import FeedbackStore
-from modularhil.feeding.confidence import ModuleConfidences
+from modularhil.feeding.confidence import ModuleConfidences, variance_score
 from modularhil.feeding.execution import PlateExecutor
 from modularhil.feeding.participant import ParticipantProfile, SimulatedParticipant
 from modularhil.feeding.pipeline import FAULTY_CONFIDENCE, FAULTY_LABELS, BiteAcquisition
@@ -165,8 +165,8 @@ def test_confidences_round_trip(tmp_path):
     path = conf.save(tmp_path / "cal.json")
     back = ModuleConfidences.load(path)
     assert back.to_dict() == conf.to_dict()
-    assert back.binary("skill_parameters", 0.002) == 1.0
-    assert back.binary("skill_parameters", 0.02) == 0.0
+    assert back.binary("skill_parameters", variance_score(0.001)) == 1.0
+    assert back.binary("skill_parameters", variance_score(0.02)) == 0.0
     with pytest.raises(FileNotFoundError):
         ModuleConfidences.load(tmp_path / "nope.json")
 

@@ -59,7 +59,7 @@ def test_summary_means_sds_and_tests():
 
 def test_wilcoxon_null_only_when_all_differences_vanish():
     assert wilcoxon([1, 2, 3], [1, 2, 3]) == (None, None)
-    stat, p = wilcoxon([1, 2, 3, 4, 5, 7], [0, 0, 1, 1, 2, 2])
+    _, p = wilcoxon([1, 2, 3, 4, 5, 7], [0, 0, 1, 1, 2, 2])
     assert p is not None and 0 < p < 1
 
 

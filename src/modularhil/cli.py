@@ -304,4 +304,4 @@ def main() -> None:
 
 
 # The synthetic-study commands register themselves on ``app``.
-from modularhil import cli_calibrate, cli_experiments  # noqa: E402, F401
+from modularhil import cli_calibrate, cli_experiments, cli_feeding  # noqa: E402, F401

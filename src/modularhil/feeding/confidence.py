@@ -10,6 +10,7 @@ fitted on the plate world (see :mod:`modularhil.feeding.calibration_data`).
 from __future__ import annotations
 
 import json
+import math
 import os
 from collections.abc import Mapping
 from importlib import resources
@@ -27,6 +28,17 @@ DIRECTIONS = {
     "skill_parameters": "lower",  # MC-dropout variance: smaller is surer
 }
 SHIPPED = "feeding_calibration.json"
+
+
+def variance_score(variance: float) -> float:
+    """M4's raw score: log10 of the MC-dropout variance.
+
+    Variance is heavy-tailed: on the raw values, mean - sd of the failures' variances
+    falls below zero, so the failure interval swallows the success interval and the
+    interval rule would never call M4 confident. The rule on log-variance is the same
+    rule on a monotone transform (ours, not the paper's; DESIGN.md §3b).
+    """
+    return math.log10(max(float(variance), 1e-12))
 
 
 class ModuleConfidences:

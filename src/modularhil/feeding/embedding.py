@@ -10,31 +10,37 @@ histogram plus the label's text features.
 
 from __future__ import annotations
 
+import hashlib
+from collections.abc import Callable
+
 import numpy as np
 import numpy.typing as npt
 
-from modularhil.feedback.embedders import HistogramEmbedder
+from modularhil.feedback.embedders import Embedder, HistogramEmbedder
 
 F32 = npt.NDArray[np.float32]
 
 
-class FoodEmbedder(HistogramEmbedder):
-    """Whole plates: food-pixel colour histogram; crops: :class:`HistogramEmbedder`."""
+class FoodEmbedder(Embedder):
+    """Plate images: food-pixel colour histogram; crops with a label:
+    :class:`HistogramEmbedder`'s image and text features."""
 
     def __init__(self, bins: int = 6, min_food_pixels: int = 200) -> None:
-        super().__init__()
         self.bins = bins
         self.min_food_pixels = min_food_pixels
+        self.crops = HistogramEmbedder()
+
+    def embed_image_text(self, image: npt.ArrayLike, text: str) -> F32:
+        return self.crops.embed_image_text(image, text)
 
     def embed_image(self, image: npt.ArrayLike) -> F32:
+        """A plate image's food colours (all its pixels' if it shows too little food)."""
         from modularhil.feeding.features import image_foreground, relative_colour
 
         img = np.asarray(image)
-        if img.ndim != 3 or min(img.shape[:2]) < 64:
-            return super().embed_image(img)
         mask, plate = image_foreground(img.astype(np.uint8))
         if int(mask.sum()) < self.min_food_pixels:
-            return super().embed_image(img)
+            mask = np.ones(img.shape[:2], dtype=bool)
         rel = np.clip(relative_colour(img.astype(np.uint8), plate)[mask], 0.0, 0.999)
         b = self.bins
         q = (rel * b).astype(int)
@@ -43,3 +49,36 @@ class FoodEmbedder(HistogramEmbedder):
         v = np.sqrt(hist / hist.sum())
         out: F32 = (v / np.linalg.norm(v)).astype(np.float32)
         return out
+
+
+def content_key(array: npt.NDArray[np.generic], *extra: object) -> str:
+    """A digest of an array's bytes, shape and ``extra`` (memo keys for model calls)."""
+    h = hashlib.blake2b(np.ascontiguousarray(array).tobytes(), digest_size=16)
+    h.update(repr((array.shape, str(array.dtype), extra)).encode())
+    return h.hexdigest()
+
+
+class CachedEmbedder(Embedder):
+    """Memoises another embedder by input content (a plate image is looked up and
+    then stored under the same key; the study replays plates across methods)."""
+
+    def __init__(self, inner: Embedder, max_entries: int = 2048) -> None:
+        self.inner = inner
+        self.max_entries = max_entries
+        self._memo: dict[str, F32] = {}
+
+    def _get(self, key: str, compute: Callable[[], F32]) -> F32:
+        hit = self._memo.get(key)
+        if hit is None:
+            if len(self._memo) >= self.max_entries:
+                self._memo.pop(next(iter(self._memo)))
+            hit = self._memo[key] = compute()
+        return hit
+
+    def embed_image(self, image: npt.ArrayLike) -> F32:
+        a = np.asarray(image)
+        return self._get(content_key(a, "image"), lambda: self.inner.embed_image(a))
+
+    def embed_image_text(self, image: npt.ArrayLike, text: str) -> F32:
+        a = np.asarray(image)
+        return self._get(content_key(a, "text", text), lambda: self.inner.embed_image_text(a, text))

@@ -22,7 +22,11 @@ Feedback (the paper's retrieval-augmented M1 and M3): with a
 :class:`~modularhil.feedback.FeedbackStore`, M1 looks up the plate image and M3 the
 crop with its label; a stored correction at cosine similarity >= the threshold
 replaces the model's distribution (retrieved output: probability = similarity; the
-rest spread evenly). :meth:`BiteAcquisition.remember` adds every correction.
+rest spread evenly). :meth:`BiteAcquisition.remember` adds every correction. A
+retrieved output's calibrated confidence is 1 (ours, not the paper's): the interval
+rule is fitted on the model's own scores, and the offline models' softer scores put
+a similarity of 0.95 above I_top, which would make a reused correction *less*
+trusted than the guess it replaces; the threshold is the retrieval's calibration.
 
 Heterogeneity (the paper's second in-lab study): M1 is a faulty detector that, with
 probability 0.9, names a random food from outside the savory-salad and Thanksgiving
@@ -33,7 +37,6 @@ episode's generator, so it is reproducible.
 
 from __future__ import annotations
 
-import hashlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -53,8 +56,8 @@ from modularhil.feeding.backends.base import (
     SkillBackend,
     percentages,
 )
-from modularhil.feeding.confidence import MODULES, ModuleConfidences
-from modularhil.feeding.embedding import FoodEmbedder
+from modularhil.feeding.confidence import MODULES, ModuleConfidences, variance_score
+from modularhil.feeding.embedding import CachedEmbedder, FoodEmbedder, content_key
 from modularhil.feeding.foods import FOODS, PLATES, SKILLS
 from modularhil.graph import ModuleGraph, chain
 from modularhil.recovery import ModuleOutput, ModulePolicy, Query
@@ -81,12 +84,6 @@ class Backends:
     params: ParamsBackend
 
 
-def _key(image: U8, *extra: object) -> str:
-    h = hashlib.blake2b(np.ascontiguousarray(image).tobytes(), digest_size=16)
-    h.update(repr((image.shape, extra)).encode())
-    return h.hexdigest()
-
-
 class CachedBackends:
     """Memoises backend calls by input content: the study replays the same plate for
     every method (paired design), so each model runs once per distinct input."""
@@ -107,19 +104,19 @@ class CachedBackends:
 
     def identify(self, image: U8) -> list[Ranked]:
         result: list[Ranked] = self._get(
-            _key(image, "m1"), lambda: self.backends.food_type.identify(image)
+            content_key(image, "m1"), lambda: self.backends.food_type.identify(image)
         )
         return result
 
     def detect(self, image: U8, label: str) -> list[Detection]:
         result: list[Detection] = self._get(
-            _key(image, "m2", label), lambda: self.backends.boxes.detect(image, label)
+            content_key(image, "m2", label), lambda: self.backends.boxes.detect(image, label)
         )
         return result
 
     def choose(self, label: str, crop: U8) -> list[Ranked]:
         result: list[Ranked] = self._get(
-            _key(crop, "m3", label), lambda: self.backends.skills.choose(label, crop)
+            content_key(crop, "m3", label), lambda: self.backends.skills.choose(label, crop)
         )
         return result
 
@@ -127,7 +124,7 @@ class CachedBackends:
         self, skill: str, crop: U8, box: tuple[float, float, float, float], size: tuple[int, int]
     ) -> ParamsPrediction:
         result: ParamsPrediction = self._get(
-            _key(crop, "m4", skill, box, size),
+            content_key(crop, "m4", skill, box, size),
             lambda: self.backends.params.predict(skill, crop, box, size),
         )
         return result
@@ -171,7 +168,7 @@ class BiteAcquisition:
         self.confidences = confidences
         self.heterogeneity = heterogeneity
         self.feedback = feedback
-        self.embedder = embedder or FoodEmbedder()
+        self.embedder = embedder or CachedEmbedder(FoodEmbedder())
         self.similarity_threshold = similarity_threshold
         self.workload = workload or bite_acquisition_workload()
         self.expert_confidence = expert_confidence
@@ -196,9 +193,13 @@ class BiteAcquisition:
             name="bite-acquisition",
         )
 
-    def _confidence(self, module: str, score: float) -> float:
+    def _confidence(self, module: str, score: float, retrieved: bool = False) -> float:
         if self.heterogeneity and module != "skill_parameters":
             return self.confidences.normalised(module, score)
+        if retrieved:
+            # A reused correction at similarity >= the threshold is confident: the
+            # model's interval (fitted on its own, softer scores) does not apply.
+            return 1.0
         return self.confidences.binary(module, score)
 
     def _retrieve(
@@ -239,7 +240,7 @@ class BiteAcquisition:
             if self.heterogeneity and fault_draw[0] < FAULT_RATE:
                 out = {**out, "food": FAULTY_LABELS[fault_draw[1]], "injected_fault": True}
                 return ModuleOutput(out, FAULTY_CONFIDENCE)
-            return ModuleOutput(out, self._confidence("food_type", top.score))
+            return ModuleOutput(out, self._confidence("food_type", top.score, retrieved))
 
         def bounding_box(inputs: Mapping[str, Any]) -> ModuleOutput:
             food = inputs["food_type"].get("food")
@@ -271,7 +272,7 @@ class BiteAcquisition:
                 "ranked": [[r.label, r.score] for r in ranked],
                 "retrieved": retrieved,
             }
-            conf = self._confidence("skill", top.score) if box is not None else 0.0
+            conf = self._confidence("skill", top.score, retrieved) if box is not None else 0.0
             return ModuleOutput(out, conf)
 
         def skill_parameters(inputs: Mapping[str, Any]) -> ModuleOutput:
@@ -287,7 +288,9 @@ class BiteAcquisition:
             px1, py1, px2, py2 = pred.params
             params = [px1 + x1, py1 + y1, px2 + x1, py2 + y1]
             out = {**parent, "params": params, "variance": float(pred.variance)}
-            return ModuleOutput(out, self.confidences.binary("skill_parameters", pred.variance))
+            return ModuleOutput(
+                out, self.confidences.binary("skill_parameters", variance_score(pred.variance))
+            )
 
         return {
             "food_type": food_type,

@@ -1,0 +1,401 @@
+"""``modularhil feeding study | demo | calibrate | train | plate``: robot-assisted bite
+acquisition on the simulated plate world."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from modularhil.cli import app, fail, out
+from modularhil.cli_options import JsonOpt
+
+feeding_app = typer.Typer(
+    help="Robot-assisted bite acquisition on the simulated plate world: the simulated "
+    "user study, a step-by-step demo, calibration and training of the offline models.",
+    no_args_is_help=True,
+)
+app.add_typer(feeding_app, name="feeding")
+
+PlatesOpt = Annotated[
+    str, typer.Option(help="Comma-separated plates (savory-salad, thanksgiving, mixed-salad, ...).")
+]
+SeedOpt = Annotated[int, typer.Option(help="Seed: the same seed gives the same numbers.")]
+WeightsOpt = Annotated[
+    Path | None, typer.Option(help="Offline model weights (.npz); default: the shipped ones.")
+]
+CalibrationOpt = Annotated[
+    Path | None,
+    typer.Option(help="Fitted module calibration (JSON); default: the shipped one."),
+]
+
+
+def _need_feeding_extra() -> None:
+    try:
+        import scipy  # noqa: F401
+    except ImportError:
+        raise fail(
+            "the feeding application needs scipy: pip install 'modularhil[feeding]'"
+        ) from None
+
+
+def _split(text: str, what: str, allowed: Any) -> tuple[str, ...]:
+    items = tuple(s.strip() for s in text.split(",") if s.strip())
+    if not items:
+        raise fail(f"give at least one {what}")
+    for s in items:
+        if s not in allowed:
+            raise fail(f"unknown {what} {s!r} (choose from {', '.join(allowed)})")
+    return items
+
+
+def _backends(weights: Path | None) -> Any:
+    from modularhil.feeding.backends.offline import load_offline_backends
+    from modularhil.feeding.pipeline import Backends
+
+    if weights is not None and not weights.exists():
+        raise fail(f"{weights}: no such weights file")
+    try:
+        b = load_offline_backends(weights)
+    except (OSError, ValueError, KeyError) as e:
+        raise fail(
+            f"{weights or 'the shipped weights'}: cannot load offline models ({e})"
+        ) from None
+    return Backends(b.food_type, b.box, b.skill, b.params)
+
+
+def _confidences(path: Path | None) -> Any:
+    from modularhil.feeding.confidence import ModuleConfidences
+
+    try:
+        return ModuleConfidences.load(path)
+    except (OSError, ValueError, KeyError) as e:
+        raise fail(f"{path}: not a feeding calibration file ({e})") from None
+
+
+@feeding_app.command("study")
+def study(
+    plates: PlatesOpt = "savory-salad,thanksgiving",
+    methods: Annotated[
+        str, typer.Option(help="Comma-separated methods: ours, never, always, confidence.")
+    ] = "ours,never,always",
+    participants: Annotated[int, typer.Option(help="Number of simulated participants.")] = 10,
+    seed: SeedOpt = 0,
+    heterogeneity: Annotated[
+        bool,
+        typer.Option(
+            "--heterogeneity",
+            help="The faulty food detector (p=0.9 a random label, confidence 0.65) and "
+            "c*/c_max confidences for M1-M3, as in the paper's second in-lab study.",
+        ),
+    ] = False,
+    feedback: Annotated[
+        bool, typer.Option(help="M1 and M3 reuse corrections from the feedback store.")
+    ] = True,
+    out_dir: Annotated[
+        Path | None,
+        typer.Option("--out", help="Write summary.json, bites.csv, charts and sessions.sqlite."),
+    ] = None,
+    weights: WeightsOpt = None,
+    calibration: CalibrationOpt = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """The simulated user study: objective metrics per method, Wilcoxon tests, charts."""
+    _need_feeding_extra()
+    from modularhil.feeding.foods import PLATES
+    from modularhil.feeding.sessionlog import SessionLog
+    from modularhil.feeding.study import METHOD_LABELS, METHODS, StudyConfig, run_study
+    from modularhil.study.analysis import METRICS, summarise
+
+    try:
+        config = StudyConfig(
+            plates=_split(plates, "plate", PLATES),
+            methods=_split(methods, "method", METHODS),
+            participants=participants,
+            seed=seed,
+            heterogeneity=heterogeneity,
+            feedback=feedback,
+        )
+    except ValueError as e:
+        raise fail(str(e)) from None
+    backends, confidences = _backends(weights), _confidences(calibration)
+    log = None
+    if out_dir is not None:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        db = out_dir / "sessions.sqlite"
+        for suffix in ("", "-wal", "-shm"):
+            Path(str(db) + suffix).unlink(missing_ok=True)
+        log = SessionLog(db)
+    from rich.progress import Progress
+
+    total = config.participants * len(config.methods) * len(config.plates)
+    try:
+        with Progress(console=out, transient=True, disable=as_json) as bar:
+            task = bar.add_task("plates", total=total)
+            result = run_study(
+                config,
+                backends,
+                confidences,
+                log=log,
+                workdir=out_dir,
+                progress=lambda done, _t: bar.update(task, completed=done),
+            )
+    finally:
+        if log is not None:
+            log.close()
+    rows = [r.__dict__ for r in result.rows]
+    summary = summarise(rows, methods=list(config.methods))
+    summary["config"] = config.to_dict()
+    summary["participants"] = [p.to_dict() for p in result.profiles]
+    if out_dir is not None:
+        _write_outputs(out_dir, summary, rows, config.methods, METRICS, METHOD_LABELS)
+    if as_json:
+        sys.stdout.write(json.dumps(summary, indent=2) + "\n")
+        return
+    _print_summary(summary, config.methods, METHOD_LABELS)
+    if out_dir is not None:
+        out.print(f"wrote {out_dir}/summary.json, bites.csv, objective.png, sessions.sqlite")
+
+
+def _write_outputs(
+    out_dir: Path,
+    summary: dict[str, Any],
+    rows: list[dict[str, Any]],
+    methods: tuple[str, ...],
+    metrics: tuple[str, ...],
+    labels: dict[str, str],
+) -> None:
+    import csv
+
+    from modularhil.study.charts import bar_chart
+
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    with (out_dir / "bites.csv").open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]) if rows else ["participant"])
+        w.writeheader()
+        w.writerows(rows)
+    short = {m: labels[m].split(" (")[0] for m in methods}
+    bar_chart(summary, metrics, out_dir / "objective.png", "Objective metrics (all plates)", short)
+    for plate, block in summary["plates"].items():
+        bar_chart(block, metrics, out_dir / f"objective-{plate}.png", plate, short)
+
+
+def _print_summary(
+    summary: dict[str, Any], methods: tuple[str, ...], labels: dict[str, str]
+) -> None:
+    from rich.table import Table
+
+    table = Table(title="Simulated user study (mean ± sd over participants)")
+    table.add_column("method")
+    for h in ("queries / plate", "executions / plate", "successful bites / plate"):
+        table.add_column(h, justify="right")
+    for m in methods:
+        cells = []
+        for x in ("queries_per_plate", "executions_per_plate", "successful_bites_per_plate"):
+            d = summary["methods"][m][x]
+            sd = "" if d["sd"] is None else f" ± {d['sd']:.2f}"
+            cells.append(f"{d['mean']:.2f}{sd}")
+        table.add_row(labels[m], *cells)
+    out.print(table)
+    tests = Table(title="Wilcoxon signed-rank tests (two-sided, alpha 0.05)")
+    for h in ("a", "b", "metric", "W", "p"):
+        tests.add_column(h)
+    for t in summary["tests"]:
+        p = (
+            "n/a (no differences)"
+            if t["p"] is None
+            else f"{t['p']:.4f}{' *' if t['significant'] else ''}"
+        )
+        w = "" if t["statistic"] is None else f"{t['statistic']:.1f}"
+        tests.add_row(t["a"], t["b"], t["metric"], w, p)
+    out.print(tests)
+
+
+@feeding_app.command("demo")
+def demo(
+    plate: Annotated[str, typer.Option(help="Plate to eat from.")] = "savory-salad",
+    seed: SeedOpt = 0,
+    method: Annotated[str, typer.Option(help="ours, never, always or confidence.")] = "ours",
+    bites: Annotated[int, typer.Option(help="Items to acquire.")] = 5,
+    heterogeneity: Annotated[
+        bool, typer.Option("--heterogeneity", help="Use the faulty food detector.")
+    ] = False,
+    out_dir: Annotated[
+        Path | None, typer.Option("--out", help="Write the annotated attempt images here.")
+    ] = None,
+    weights: WeightsOpt = None,
+    calibration: CalibrationOpt = None,
+) -> None:
+    """One plate with a simulated user, step by step: confidences, choices, queries,
+    answers, executions and outcomes (and the annotated images with --out)."""
+    _need_feeding_extra()
+    from modularhil.events import ExecutionEvent, ForwardPass, QueryEvent
+    from modularhil.feeding.foods import PLATES
+    from modularhil.feeding.participant import SimulatedParticipant, sample_profiles
+    from modularhil.feeding.pipeline import BiteAcquisition
+    from modularhil.feeding.plate import generate_plate
+    from modularhil.feeding.png import write_png
+    from modularhil.feeding.study import METHOD_LABELS, METHODS, build_method, play_plate
+
+    if plate not in PLATES:
+        raise fail(f"unknown plate {plate!r} (choose from {', '.join(PLATES)})")
+    if method not in METHODS:
+        raise fail(f"unknown method {method!r} (choose from {', '.join(METHODS)})")
+    if bites < 1:
+        raise fail("--bites must be >= 1")
+    import numpy as np
+
+    pipeline = BiteAcquisition(
+        _backends(weights), _confidences(calibration), heterogeneity=heterogeneity
+    )
+    selector, algorithm = build_method(method)
+    world = generate_plate(plate, seed)
+    profile = sample_profiles(1, seed)[0]
+    if out_dir is not None:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        write_png(out_dir / "plate.png", world.image)
+    out.print(
+        f"[bold]{plate}[/bold] (seed {seed}): {len(world.visible_items())} items of "
+        f"{', '.join(world.foods)}; method {METHOD_LABELS[method]}"
+    )
+
+    def show(b: int, e: Any) -> None:
+        if isinstance(e, ForwardPass):
+            parts = []
+            for name in e.recomputed:
+                v = e.outputs[name] or {}
+                key = {"food_type": "food", "bounding_box": "box", "skill": "skill"}.get(
+                    name, "params"
+                )
+                val = v.get(key)
+                if isinstance(val, list):
+                    val = "(" + ", ".join(f"{x:.0f}" for x in val) + ")"
+                parts.append(f"{name}={val} [c={e.confidences[name]:.2f}]")
+            out.print(f"  t={e.t} forward: " + "; ".join(parts))
+        elif isinstance(e, QueryEvent):
+            a = e.answer or {}
+            shown = {k: a[k] for k in ("food", "box", "skill", "params") if k in a}
+            out.print(f"  t={e.t} [yellow]ask[/yellow] {e.module} (cost {e.cost:.2f}) -> {shown}")
+        elif isinstance(e, ExecutionEvent):
+            ok = "[green]success[/green]" if e.success else "[red]failure[/red]"
+            out.print(f"  t={e.t} [cyan]execute[/cyan] -> {ok}")
+
+    def rng_for(b: int, stream: int) -> np.random.Generator:
+        return np.random.default_rng(np.random.SeedSequence([seed, b, stream]))
+
+    def human_for(p: Any, b: int) -> Any:
+        return SimulatedParticipant(profile, p, rng_for(b, 2))
+
+    def on_event(b: int, e: Any) -> None:
+        if isinstance(e, ForwardPass) and e.t == 0 and len(e.recomputed) == 4:
+            out.print(f"[bold]bite {b + 1}[/bold]")
+        show(b, e)
+
+    rows = play_plate(
+        pipeline,
+        world,
+        human_for,
+        selector,
+        algorithm,
+        bites=bites,
+        rng_for=rng_for,
+        session="demo",
+        on_event=on_event,
+        images=out_dir,
+    )
+    n = len(rows)
+    ok = sum(r["success"] for r in rows)
+    q = sum(r["queries"] for r in rows)
+    x = sum(r["executions"] for r in rows)
+    out.print(
+        f"[bold]{ok}/{n} bites acquired[/bold]; {q} queries, {x} executions "
+        f"({q / n:.2f} queries and {x / n:.2f} executions per bite)"
+    )
+    if out_dir is not None:
+        out.print(f"annotated attempt images in {out_dir}")
+
+
+@feeding_app.command("calibrate")
+def calibrate(
+    out_dir: Annotated[Path, typer.Option("--out", help="Directory for the data and fit.")],
+    plates_per_kind: Annotated[
+        int, typer.Option(help="Arrangements of each plate kind (each at 2 eating stages).")
+    ] = 20,
+    seed: SeedOpt = 0,
+    weights: WeightsOpt = None,
+) -> None:
+    """Build the four calibration datasets from the plate world and fit the paper's
+    interval rule: writes calibration.csv and feeding_calibration.json."""
+    _need_feeding_extra()
+    from rich.progress import Progress
+
+    from modularhil.feeding.calibration_data import (
+        build_rows,
+        calibration_plates,
+        fit_confidences,
+        write_rows,
+    )
+    from modularhil.feeding.foods import PLATES
+
+    if plates_per_kind < 2:
+        raise fail("--plates-per-kind must be >= 2")
+    backends = _backends(weights)
+    total = plates_per_kind * len(PLATES) * 2
+    with Progress(console=out, transient=True) as bar:
+        task = bar.add_task("calibration plates", total=total)
+        rows = build_rows(
+            backends,
+            calibration_plates(plates_per_kind, seed=seed),
+            progress=lambda n: bar.update(task, completed=n),
+        )
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_rows(rows, out_dir / "calibration.csv")
+    conf = fit_confidences(rows)
+    conf.save(out_dir / "feeding_calibration.json")
+    counts: dict[str, int] = {}
+    for r in rows:
+        if r["rank"] == 1:
+            counts[r["module"]] = counts.get(r["module"], 0) + 1
+    def fmt(iv: list[float] | None) -> str:
+        return "none" if iv is None else f"[{iv[0]:.3g}, {iv[1]:.3g}]"
+
+    for m, params in conf.describe().items():
+        top, second = params["top_interval"], params["second_interval"]
+        out.print(f"{m}: {counts.get(m, 0)} instances; I_top {fmt(top)}, I_second {fmt(second)}")
+    out.print(f"wrote {out_dir}/calibration.csv and {out_dir}/feeding_calibration.json")
+
+
+@feeding_app.command("train")
+def train(
+    out_path: Annotated[Path, typer.Option("--out", help="Where to write the weights (.npz).")],
+    seed: SeedOpt = 0,
+) -> None:
+    """Train the four offline models on generated plates (reproducible from the seed)."""
+    _need_feeding_extra()
+    from modularhil.feeding.train import train_offline_backends
+
+    path = train_offline_backends(seed=seed, out=out_path)
+    out.print(f"wrote {path}")
+
+
+@feeding_app.command("plate")
+def plate_image(
+    name: Annotated[str, typer.Argument(help="Plate name.")],
+    out_path: Annotated[Path, typer.Option("--out", help="PNG file to write.")],
+    seed: SeedOpt = 0,
+) -> None:
+    """Render one plate of the simulated world as a PNG (with its items listed)."""
+    from modularhil.feeding.foods import PLATES
+    from modularhil.feeding.plate import generate_plate
+    from modularhil.feeding.png import write_png
+
+    if name not in PLATES:
+        raise fail(f"unknown plate {name!r} (choose from {', '.join(PLATES)})")
+    p = generate_plate(name, seed)
+    write_png(out_path, p.image)
+    for it in p.visible_items():
+        out.print(f"item {it.index}: {it.food} at ({it.center[0]:.0f}, {it.center[1]:.0f})")
+    out.print(f"wrote {out_path}")

@@ -1,0 +1,227 @@
+"""Image features shared by the offline perception models.
+
+The plate is smooth and white under a lighting gradient; every food is textured
+(noise, speckles, stripes). So the plate's colour is estimated from the image
+itself (a linear-in-x fit to the smooth pixels inside the plate disc, clipped as
+the camera clips) and the foreground is whatever differs from it in colour or is
+locally textured. Colours are then taken relative to that plate colour, which
+cancels most of the lighting: a model sees reflectance, not brightness. Rice and
+mashed potatoes are near plate-white, so texture is what finds them; where a bright
+plate saturates at 255 they vanish, as they would for a real camera.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+from scipy import ndimage
+
+U8 = npt.NDArray[np.uint8]
+F64 = npt.NDArray[np.float64]
+Mask = npt.NDArray[np.bool_]
+
+PLATE_RGB = (238.0, 236.0, 230.0)
+"""The plate's nominal colour: the fallback when the image shows too little plate."""
+PLATE_RADIUS = 0.46
+"""Plate radius as a fraction of min(h, w); the plate is centred in the image."""
+SMOOTH_STD = 1.5
+"""Local grey-level std below which a pixel counts as bare plate."""
+COLOUR_DISTANCE = 18.0
+"""Largest per-channel difference from the plate colour still counted as plate."""
+TEXTURE_STD = 3.0
+"""Local grey-level std above which a pixel counts as food."""
+MIN_PIXELS = 30
+"""Components smaller than this are noise, not food."""
+
+APPEARANCE_FEATURES = 9
+REGION_FEATURES = 12
+
+
+def local_std(grey: F64, size: int = 3) -> F64:
+    """Grey-level standard deviation in a ``size`` x ``size`` window (texture energy)."""
+    mean = ndimage.uniform_filter(grey, size)
+    sq = ndimage.uniform_filter(grey * grey, size)
+    out: F64 = np.sqrt(np.maximum(sq - mean * mean, 0.0))
+    return out
+
+
+def plate_disc(shape: tuple[int, int], shrink: float = 4.0) -> Mask:
+    """Pixels inside the plate disc (a little shrunk so the plate's rim is excluded)."""
+    h, w = shape
+    yy, xx = np.ogrid[0:h, 0:w]
+    r = PLATE_RADIUS * min(h, w) - shrink
+    out: Mask = (xx - w / 2) ** 2 + (yy - h / 2) ** 2 <= r * r
+    return out
+
+
+def plate_colour_map(image: U8) -> F64:
+    """The plate's colour under this image's lighting at every pixel, (h, w, 3).
+
+    Lighting varies linearly in x, so each channel is a line fit to the column means
+    of the smooth, unsaturated plate pixels (refitted without outlying columns),
+    then clipped at 255 as the camera clips.
+    """
+    h, w = image.shape[:2]
+    img = image.astype(np.float64)
+    smooth = plate_disc((h, w)) & (local_std(img.mean(axis=2)) < SMOOTH_STD)
+    ys, xs = np.nonzero(smooth)
+    xn = (np.arange(w, dtype=np.float64) - w / 2) / w
+    out = np.empty((h, w, 3))
+    for c in range(3):
+        values = img[ys, xs, c]
+        keep = values < 254.5
+        count = np.bincount(xs[keep], minlength=w).astype(np.float64)
+        cols = count >= 3
+        if cols.sum() < 10:
+            out[..., c] = 255.0 if values.size >= 50 else PLATE_RGB[c]
+            continue
+        total = np.bincount(xs[keep], weights=values[keep], minlength=w)
+        x, v, wt = xn[cols], total[cols] / count[cols], np.sqrt(count[cols])
+        coef = np.polyfit(x, v, 1, w=wt)
+        good = np.abs(np.polyval(coef, x) - v) < 4.0
+        if good.sum() >= 10:
+            coef = np.polyfit(x[good], v[good], 1, w=wt[good])
+        out[..., c] = np.clip(np.polyval(coef, xn), 0.0, 255.0)[None, :]
+    return out
+
+
+def crop_plate_colour(crop: U8) -> F64:
+    """The plate's colour as seen in a crop: the median of its smooth pixels."""
+    img = crop.astype(np.float64)
+    if min(img.shape[:2]) >= 3:
+        smooth = local_std(img.mean(axis=2)) < SMOOTH_STD
+        if smooth.sum() >= 10:
+            out: F64 = np.median(img[smooth], axis=0)
+            return out
+    return np.array(PLATE_RGB)
+
+
+def foreground(image: U8, plate: F64, region: Mask | None = None) -> Mask:
+    """Food pixels: unlike the plate in colour or locally textured, cleaned up.
+
+    ``plate`` is the plate colour per pixel (h, w, 3) or one colour (3,); ``region``
+    restricts the mask (the plate disc for a whole image).
+    """
+    img = image.astype(np.float64)
+    differs = np.abs(img - plate).max(axis=2) > COLOUR_DISTANCE
+    textured = local_std(img.mean(axis=2)) > TEXTURE_STD
+    mask = differs | textured
+    if region is not None:
+        mask &= region
+    mask = ndimage.binary_opening(mask, structure=np.ones((3, 3), bool))
+    filled: Mask = ndimage.binary_fill_holes(mask)
+    return filled
+
+
+def image_foreground(image: U8) -> tuple[Mask, F64]:
+    """The foreground of a whole plate image and the plate colour map it used."""
+    plate = plate_colour_map(image)
+    return foreground(image, plate, plate_disc(image.shape[:2])), plate
+
+
+def relative_colour(image: U8, plate: F64) -> F64:
+    """Colour divided by the plate's colour: reflectance, mostly free of lighting."""
+    out: F64 = image.astype(np.float64) / np.maximum(plate, 1.0)
+    return out
+
+
+def chroma(rgb: F64) -> F64:
+    """(r, g) chromaticity: colour without brightness, (..., 2)."""
+    total = np.maximum(rgb.sum(axis=-1, keepdims=True), 1e-6)
+    out: F64 = (rgb / total)[..., :2]
+    return out
+
+
+def pixel_features(image: U8, plate: F64) -> F64:
+    """Per-pixel features (h, w, 6): smoothed relative colour, chromaticity, texture."""
+    rel = ndimage.uniform_filter(relative_colour(image, plate), size=(5, 5, 1))
+    raw = ndimage.uniform_filter(image.astype(np.float64), size=(5, 5, 1))
+    tex = local_std(image.astype(np.float64).mean(axis=2), 5) / 32.0
+    out: F64 = np.concatenate([rel, 3.0 * chroma(raw), tex[..., None]], axis=2)
+    return out
+
+
+def mask_shape(mask: Mask) -> tuple[float, float, float]:
+    """(log area, elongation, fill ratio) of a mask from its second moments.
+
+    Elongation is 1 - minor/major axis ratio (0 round, towards 1 thin); fill ratio is
+    the area over the moment ellipse's area (low for strands and ragged merges).
+    """
+    ys, xs = np.nonzero(mask)
+    n = xs.size
+    if n < 3:
+        return (math.log1p(n), 0.0, 1.0)
+    x, y = xs - xs.mean(), ys - ys.mean()
+    cxx, cyy, cxy = float((x * x).mean()), float((y * y).mean()), float((x * y).mean())
+    half_tr, det = (cxx + cyy) / 2, cxx * cyy - cxy * cxy
+    disc = math.sqrt(max(half_tr * half_tr - det, 0.0))
+    l1, l2 = half_tr + disc, max(half_tr - disc, 0.0)
+    elong = 1.0 - math.sqrt(l2 / l1) if l1 > 1e-9 else 0.0
+    ellipse = 4.0 * math.pi * math.sqrt(max(l1 * l2, 1e-9))
+    return (math.log1p(n), elong, min(n / ellipse, 2.0))
+
+
+def appearance_features(image: U8, mask: Mask, plate: F64) -> F64:
+    """Colour and texture of a region (a component or a crop's foreground), (9,):
+    mean relative colour and its spread, chromaticity, texture energy (median and
+    mean local std), and the fraction of dark speckles."""
+    sel = mask if mask.any() else np.ones(mask.shape, bool)
+    img = image.astype(np.float64)
+    rel = relative_colour(image, plate)[sel]
+    grey = img.mean(axis=2)
+    tex = local_std(grey, 3)[sel]
+    g = grey[sel]
+    dark = float((g < 0.85 * np.median(g)).mean())
+    return np.array(
+        [
+            *rel.mean(axis=0),
+            float(rel.std(axis=0).mean()),
+            *(3.0 * chroma(img[sel].mean(axis=0))),
+            float(np.median(tex)) / 16.0,
+            float(tex.mean()) / 16.0,
+            dark,
+        ]
+    )
+
+
+def region_features(image: U8, mask: Mask, plate: F64) -> F64:
+    """Appearance plus shape (log area, elongation, fill ratio) of a region, (12,)."""
+    sel = mask if mask.any() else np.ones(mask.shape, bool)
+    area, elong, fill = mask_shape(sel)
+    return np.concatenate([appearance_features(image, mask, plate), [area / 8.0, elong, fill]])
+
+
+def downsample_mask(mask: Mask, size: int = 12) -> F64:
+    """The fraction of foreground in each cell of a ``size`` x ``size`` grid."""
+    h, w = mask.shape
+    if h == 0 or w == 0:
+        return np.zeros((size, size))
+    ys = np.minimum((np.arange(h) * size) // h, size - 1)
+    xs = np.minimum((np.arange(w) * size) // w, size - 1)
+    total = np.zeros((size, size))
+    count = np.zeros((size, size))
+    m = mask.astype(np.float64)
+    np.add.at(total, (ys[:, None], xs[None, :]), m)
+    np.add.at(count, (ys[:, None], xs[None, :]), 1.0)
+    out: F64 = np.where(count > 0, total / np.maximum(count, 1.0), 0.0)
+    return out
+
+
+def components(
+    mask: Mask, min_pixels: int = MIN_PIXELS
+) -> list[tuple[tuple[int, int, int, int], Mask]]:
+    """Connected components of ``mask`` (8-connected) with at least ``min_pixels``:
+    each as its box (x1, y1, x2, y2), end-exclusive, and its mask inside that box."""
+    lab, n = ndimage.label(mask, structure=np.ones((3, 3), bool))
+    if n == 0:
+        return []
+    sizes = np.bincount(lab.ravel(), minlength=n + 1)
+    out = []
+    for i, sl in enumerate(ndimage.find_objects(lab), start=1):
+        if sl is None or sizes[i] < min_pixels:
+            continue
+        ys, xs = sl
+        out.append(((xs.start, ys.start, xs.stop, ys.stop), lab[sl] == i))
+    return out

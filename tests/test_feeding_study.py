@@ -1,0 +1,108 @@
+"""The simulated study's protocol, determinism, log and command line."""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+from collections import Counter
+
+import pytest
+from feeding_fakes import FixedFood, fake_backends, fake_confidences
+from typer.testing import CliRunner
+
+from modularhil.cli import app
+from modularhil.feeding.sessionlog import SessionLog
+from modularhil.feeding.study import StudyConfig, counterbalanced, run_study
+
+
+def small(**kw):
+    base = dict(plates=("savory-salad", "thanksgiving"), methods=("ours", "never", "always"), participants=3, seed=0)
+    return StudyConfig(**{**base, **kw})
+
+
+def test_protocol_counts_and_counterbalancing(tmp_path):
+    cfg = small()
+    with SessionLog(tmp_path / "s.sqlite") as log:
+        res = run_study(cfg, fake_backends(), fake_confidences(), log=log, workdir=tmp_path)
+        sessions = log.sessions()
+        questionnaires = log.questionnaires()
+    assert len(sessions) == 3 * 3 * 2
+    per = Counter((r.participant, r.method, r.plate) for r in res.rows)
+    assert set(per.values()) == {5}  # 5 bites per plate
+    assert all(1 <= r.executions <= 3 for r in res.rows if r.queries < 10)
+    assert all(r.executions <= 3 for r in res.rows)
+    # each method is in each block position once over 3 participants (Latin square)
+    blocks = Counter((r.method, r.block) for r in res.rows if r.bite == 1 and r.plate == "savory-salad")
+    assert set(blocks.values()) == {1} and len(blocks) == 9
+    assert counterbalanced(["a", "b", "c"], 1) == ["b", "c", "a"]
+    assert all(r.queries == 0 for r in res.rows if r.method == "never")
+    assert all(r.queries >= 4 for r in res.rows if r.method == "always")
+    assert all(s["status"] == "completed" and s["interface"] == "simulated" for s in sessions)
+    assert len(questionnaires) == 9 and all(q["effort"] is None for q in questionnaires)
+
+
+def test_same_seed_same_rows_and_the_log_matches(tmp_path):
+    cfg = small(participants=2, methods=("ours", "always"))
+    a = run_study(cfg, fake_backends(), fake_confidences())
+    b = run_study(cfg, fake_backends(), fake_confidences())
+    assert [r.__dict__ for r in a.rows] == [r.__dict__ for r in b.rows]
+    with SessionLog(tmp_path / "s.sqlite") as log:
+        c = run_study(cfg, fake_backends(), fake_confidences(), log=log)
+        logged = log.bites()
+    assert [(r.success, r.queries, r.executions) for r in c.rows] == [
+        (bool(x["success"]), x["queries"], x["executions"]) for x in logged
+    ]
+    con = sqlite3.connect(tmp_path / "s.sqlite")
+    kinds = {k for (k,) in con.execute("SELECT DISTINCT kind FROM events")}
+    assert {"start", "forward", "query", "execution", "end"} <= kinds
+
+
+def test_same_plate_for_every_method_of_a_participant():
+    cfg = small(participants=2, methods=("ours", "never"))
+    with SessionLog(":memory:") as log:
+        run_study(cfg, fake_backends(), fake_confidences(), log=log)
+        seeds = {(s["participant"], s["plate"], s["method"]): s["plate_seed"] for s in log.sessions()}
+    for p in ("P01", "P02"):
+        for plate in cfg.plates:
+            assert seeds[(p, plate, "ours")] == seeds[(p, plate, "never")]
+    assert seeds[("P01", "savory-salad", "ours")] != seeds[("P02", "savory-salad", "ours")]
+
+
+def test_feedback_carries_over_plates_within_a_block():
+    low = FixedFood([("strawberry", 55.0), ("cherry tomato", 40.0)])
+    cfg = small(participants=1, methods=("ours",), plates=("savory-salad",), feedback=True)
+    with_fb = run_study(cfg, fake_backends(food=low), fake_confidences())
+    without = run_study(StudyConfig(**{**cfg.to_dict(), "feedback": False}), fake_backends(food=low), fake_confidences())
+    assert sum(r.queries for r in with_fb.rows) < sum(r.queries for r in without.rows)
+
+
+def test_bad_configs_are_refused():
+    with pytest.raises(ValueError, match="unknown plate"):
+        StudyConfig(plates=("moon-cheese",))
+    with pytest.raises(ValueError, match="unknown method"):
+        StudyConfig(methods=("psychic",))
+    with pytest.raises(ValueError, match="twice"):
+        StudyConfig(methods=("ours", "ours"))
+    with pytest.raises(ValueError, match="participant"):
+        StudyConfig(participants=0)
+
+
+def test_cli_study_json_shape(tmp_path):
+    r = CliRunner().invoke(
+        app,
+        ["feeding", "study", "--plates", "savory-salad", "--methods", "ours,never", "--participants", "2",
+         "--seed", "1", "--json", "--out", str(tmp_path)],
+    )
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.stdout)
+    assert set(d["methods"]) == {"ours", "never"}
+    for m in d["methods"].values():
+        for x in ("queries_per_plate", "executions_per_plate", "successful_bites_per_plate"):
+            assert set(m[x]) >= {"mean", "sd"}
+    assert set(d["plates"]) == {"savory-salad"}
+    assert {(t["a"], t["b"]) for t in d["tests"]} == {("ours", "never")}
+    assert all(set(t) >= {"a", "b", "metric", "statistic", "p"} for t in d["tests"])
+    for f in ("summary.json", "bites.csv", "objective.png", "sessions.sqlite"):
+        assert (tmp_path / f).exists()
+    bad = CliRunner().invoke(app, ["feeding", "study", "--methods", "ours,psychic"])
+    assert bad.exit_code != 0 and "unknown method 'psychic'" in bad.output
