@@ -323,7 +323,7 @@ def calibrate(
     out_dir: Annotated[Path, typer.Option("--out", help="Directory for the data and fit.")],
     plates_per_kind: Annotated[
         int, typer.Option(help="Arrangements of each plate kind (each at 2 eating stages).")
-    ] = 20,
+    ] = 10,
     seed: SeedOpt = 0,
     weights: WeightsOpt = None,
 ) -> None:
