@@ -16,7 +16,12 @@ from modularhil.feeding.study import StudyConfig, counterbalanced, run_study
 
 
 def small(**kw):
-    base = dict(plates=("savory-salad", "thanksgiving"), methods=("ours", "never", "always"), participants=3, seed=0)
+    base = dict(
+        plates=("savory-salad", "thanksgiving"),
+        methods=("ours", "never", "always"),
+        participants=3,
+        seed=0,
+    )
     return StudyConfig(**{**base, **kw})
 
 
@@ -32,7 +37,9 @@ def test_protocol_counts_and_counterbalancing(tmp_path):
     assert all(1 <= r.executions <= 3 for r in res.rows if r.queries < 10)
     assert all(r.executions <= 3 for r in res.rows)
     # each method is in each block position once over 3 participants (Latin square)
-    blocks = Counter((r.method, r.block) for r in res.rows if r.bite == 1 and r.plate == "savory-salad")
+    blocks = Counter(
+        (r.method, r.block) for r in res.rows if r.bite == 1 and r.plate == "savory-salad"
+    )
     assert set(blocks.values()) == {1} and len(blocks) == 9
     assert counterbalanced(["a", "b", "c"], 1) == ["b", "c", "a"]
     assert all(r.queries == 0 for r in res.rows if r.method == "never")
@@ -61,7 +68,9 @@ def test_same_plate_for_every_method_of_a_participant():
     cfg = small(participants=2, methods=("ours", "never"))
     with SessionLog(":memory:") as log:
         run_study(cfg, fake_backends(), fake_confidences(), log=log)
-        seeds = {(s["participant"], s["plate"], s["method"]): s["plate_seed"] for s in log.sessions()}
+        seeds = {
+            (s["participant"], s["plate"], s["method"]): s["plate_seed"] for s in log.sessions()
+        }
     for p in ("P01", "P02"):
         for plate in cfg.plates:
             assert seeds[(p, plate, "ours")] == seeds[(p, plate, "never")]
@@ -72,7 +81,11 @@ def test_feedback_carries_over_plates_within_a_block():
     low = FixedFood([("strawberry", 55.0), ("cherry tomato", 40.0)])
     cfg = small(participants=1, methods=("ours",), plates=("savory-salad",), feedback=True)
     with_fb = run_study(cfg, fake_backends(food=low), fake_confidences())
-    without = run_study(StudyConfig(**{**cfg.to_dict(), "feedback": False}), fake_backends(food=low), fake_confidences())
+    without = run_study(
+        StudyConfig(**{**cfg.to_dict(), "feedback": False}),
+        fake_backends(food=low),
+        fake_confidences(),
+    )
     assert sum(r.queries for r in with_fb.rows) < sum(r.queries for r in without.rows)
 
 
@@ -90,8 +103,21 @@ def test_bad_configs_are_refused():
 def test_cli_study_json_shape(tmp_path):
     r = CliRunner().invoke(
         app,
-        ["feeding", "study", "--plates", "savory-salad", "--methods", "ours,never", "--participants", "2",
-         "--seed", "1", "--json", "--out", str(tmp_path)],
+        [
+            "feeding",
+            "study",
+            "--plates",
+            "savory-salad",
+            "--methods",
+            "ours,never",
+            "--participants",
+            "2",
+            "--seed",
+            "1",
+            "--json",
+            "--out",
+            str(tmp_path),
+        ],
     )
     assert r.exit_code == 0, r.output
     d = json.loads(r.stdout)
@@ -106,3 +132,22 @@ def test_cli_study_json_shape(tmp_path):
         assert (tmp_path / f).exists()
     bad = CliRunner().invoke(app, ["feeding", "study", "--methods", "ours,psychic"])
     assert bad.exit_code != 0 and "unknown method 'psychic'" in bad.output
+
+
+def test_cli_demo_prints_the_steps_and_writes_images(tmp_path):
+    r = CliRunner().invoke(
+        app, ["feeding", "demo", "--plate", "thanksgiving", "--seed", "3", "--bites", "2", "--out", str(tmp_path)]
+    )
+    assert r.exit_code == 0, r.output
+    assert "bite 1" in r.output and "forward:" in r.output and "[c=" in r.output
+    assert "execute ->" in r.output and "bites acquired" in r.output
+    pngs = sorted(p.name for p in tmp_path.glob("*.png"))
+    assert "plate.png" in pngs and any(p.startswith("demo-bite1-") for p in pngs)
+    bad = CliRunner().invoke(app, ["feeding", "demo", "--plate", "moon"])
+    assert bad.exit_code != 0 and "unknown plate 'moon'" in bad.output
+
+
+def test_cli_plate_renders_a_png(tmp_path):
+    r = CliRunner().invoke(app, ["feeding", "plate", "savory-salad", "--out", str(tmp_path / "p.png")])
+    assert r.exit_code == 0 and (tmp_path / "p.png").read_bytes()[:4] == b"\x89PNG"
+    assert "cherry tomato" in r.output

@@ -214,6 +214,19 @@ def _print_summary(
     out.print(tests)
 
 
+_KEYS = {"food_type": "food", "bounding_box": "box", "skill": "skill"}
+
+
+def _brief(module: str, value: dict[str, Any]) -> str:
+    """A module's own part of an output or answer, rounded for reading."""
+    key = _KEYS.get(module, "params")
+    v = value.get(key)
+    text = "(" + ", ".join(f"{x:.0f}" for x in v) + ")" if isinstance(v, list) else str(v)
+    if module == "bounding_box" and value.get("food"):
+        text += f" around {value['food']}"
+    return text
+
+
 @feeding_app.command("demo")
 def demo(
     plate: Annotated[str, typer.Option(help="Plate to eat from.")] = "savory-salad",
@@ -232,6 +245,8 @@ def demo(
     """One plate with a simulated user, step by step: confidences, choices, queries,
     answers, executions and outcomes (and the annotated images with --out)."""
     _need_feeding_extra()
+    from rich.markup import escape
+
     from modularhil.events import ExecutionEvent, ForwardPass, QueryEvent
     from modularhil.feeding.foods import PLATES
     from modularhil.feeding.participant import SimulatedParticipant, sample_profiles
@@ -246,10 +261,16 @@ def demo(
         raise fail(f"unknown method {method!r} (choose from {', '.join(METHODS)})")
     if bites < 1:
         raise fail("--bites must be >= 1")
+    import tempfile
+
     import numpy as np
 
+    from modularhil.feedback import FeedbackStore
+
+    tmp = tempfile.TemporaryDirectory()
+    store = FeedbackStore(Path(tmp.name) / "feedback.sqlite")
     pipeline = BiteAcquisition(
-        _backends(weights), _confidences(calibration), heterogeneity=heterogeneity
+        _backends(weights), _confidences(calibration), heterogeneity=heterogeneity, feedback=store
     )
     selector, algorithm = build_method(method)
     world = generate_plate(plate, seed)
@@ -267,18 +288,16 @@ def demo(
             parts = []
             for name in e.recomputed:
                 v = e.outputs[name] or {}
-                key = {"food_type": "food", "bounding_box": "box", "skill": "skill"}.get(
-                    name, "params"
-                )
-                val = v.get(key)
-                if isinstance(val, list):
-                    val = "(" + ", ".join(f"{x:.0f}" for x in val) + ")"
-                parts.append(f"{name}={val} [c={e.confidences[name]:.2f}]")
+                mark = " (retrieved)" if v.get("retrieved") else ""
+                c = e.confidences[name]
+                parts.append(f"{name}={escape(_brief(name, v))}{mark} \\[c={c:.2f}]")
             out.print(f"  t={e.t} forward: " + "; ".join(parts))
         elif isinstance(e, QueryEvent):
             a = e.answer or {}
-            shown = {k: a[k] for k in ("food", "box", "skill", "params") if k in a}
-            out.print(f"  t={e.t} [yellow]ask[/yellow] {e.module} (cost {e.cost:.2f}) -> {shown}")
+            out.print(
+                f"  t={e.t} [yellow]ask[/yellow] {e.module} (cost {e.cost:.2f}) -> "
+                + escape(_brief(e.module, a))
+            )
         elif isinstance(e, ExecutionEvent):
             ok = "[green]success[/green]" if e.success else "[red]failure[/red]"
             out.print(f"  t={e.t} [cyan]execute[/cyan] -> {ok}")
@@ -306,6 +325,8 @@ def demo(
         on_event=on_event,
         images=out_dir,
     )
+    store.close()
+    tmp.cleanup()
     n = len(rows)
     ok = sum(r["success"] for r in rows)
     q = sum(r["queries"] for r in rows)
@@ -359,6 +380,7 @@ def calibrate(
     for r in rows:
         if r["rank"] == 1:
             counts[r["module"]] = counts.get(r["module"], 0) + 1
+
     def fmt(iv: list[float] | None) -> str:
         return "none" if iv is None else f"[{iv[0]:.3g}, {iv[1]:.3g}]"
 

@@ -59,11 +59,11 @@ def bar_chart(
             if t["metric"] != metric or not t.get("significant"):
                 continue
             i, j = methods.index(t["a"]), methods.index(t["b"])
-            y = top * (1.08 + 0.1 * level)
+            y = top * (1.06 + 0.16 * level)
             ax.plot([i, i, j, j], [y * 0.98, y, y, y * 0.98], color="black", linewidth=0.8)
             ax.text((i + j) / 2, y, "*", ha="center", va="bottom", fontsize=12)
             level += 1
-        ax.set_ylim(0, top * (1.2 + 0.1 * level))
+        ax.set_ylim(0, top * (1.2 + 0.16 * level))
         ax.spines[["top", "right"]].set_visible(False)
     if title:
         fig.suptitle(title, fontsize=11)
