@@ -136,7 +136,19 @@ def test_cli_study_json_shape(tmp_path):
 
 def test_cli_demo_prints_the_steps_and_writes_images(tmp_path):
     r = CliRunner().invoke(
-        app, ["feeding", "demo", "--plate", "thanksgiving", "--seed", "3", "--bites", "2", "--out", str(tmp_path)]
+        app,
+        [
+            "feeding",
+            "demo",
+            "--plate",
+            "thanksgiving",
+            "--seed",
+            "3",
+            "--bites",
+            "2",
+            "--out",
+            str(tmp_path),
+        ],
     )
     assert r.exit_code == 0, r.output
     assert "bite 1" in r.output and "forward:" in r.output and "[c=" in r.output
@@ -148,6 +160,8 @@ def test_cli_demo_prints_the_steps_and_writes_images(tmp_path):
 
 
 def test_cli_plate_renders_a_png(tmp_path):
-    r = CliRunner().invoke(app, ["feeding", "plate", "savory-salad", "--out", str(tmp_path / "p.png")])
+    r = CliRunner().invoke(
+        app, ["feeding", "plate", "savory-salad", "--out", str(tmp_path / "p.png")]
+    )
     assert r.exit_code == 0 and (tmp_path / "p.png").read_bytes()[:4] == b"\x89PNG"
     assert "cherry tomato" in r.output

@@ -1,0 +1,682 @@
+"""What a robot observes during an episode, and its likelihood under the logic-gate world.
+
+The world model (DESIGN.md §3): every non-state module i is faulty independently
+with probability 1 - c_i, fixed for the episode; ``state`` is True; a correct module
+outputs its gate of its parents' current outputs, a faulty one False; an answered
+module outputs its cached answer. An expert answer for m is the gate of m's parents'
+outputs at that moment, flipped with probability 1 - c_expert(m).
+
+Evidence is what a real robot has: each answer's value and whether it differed from
+the module's own output at that moment (:class:`Answered`), and each execution's
+outcome (:class:`Executed`), each with the answers in effect then. Never the hidden
+fault vector, and never an unqueried module's output judged against "True is right".
+
+:class:`PackedWorld` evaluates the gates for many fault vectors at once: a set of
+fault vectors is stored one row per module, one bit per vector (bit p of row i says
+whether vector p has module i faulty), so a gate over P vectors is one ``&`` or ``|``
+per parent. The rows are Python integers: at 2048 vectors (32 uint64 words) numpy's
+per-call overhead (a few µs per call, several calls per topological level: 1.1 ms for
+one pass over a 100-module graph, measured) dwarfs the bit operations, while an
+integer ``&`` over 2048 bits costs well under a µs (0.16 ms for the same pass). The
+beliefs convert to numpy for vector work (:func:`rows_to_bool`, :func:`bool_to_rows`;
+:func:`rows_to_words` gives the uint64 words, as ``SampledBelief.packed`` shows them).
+Only what an item reads is evaluated: the cone of uncached modules above its target,
+and in all-AND regions one ``&`` per module of that cone instead of one per edge.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from types import MappingProxyType
+
+import numpy as np
+import numpy.typing as npt
+
+from modularhil.graph import ModuleGraph
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+
+
+class InconsistentEvidenceError(ValueError):
+    """The evidence has probability 0 under the world model; the message names the item."""
+
+
+def _read_only(cache: Mapping[int, bool], what: str) -> Mapping[int, bool]:
+    return MappingProxyType(_check_cache(cache, what))
+
+
+def _check_cache(cache: Mapping[int, bool], what: str) -> dict[int, bool]:
+    out: dict[int, bool] = {}
+    for k, v in dict(cache).items():
+        if isinstance(k, bool) or not isinstance(k, int | np.integer):
+            raise ValueError(f"{what}: cache key {k!r} is not a module index")
+        if not isinstance(v, bool | np.bool_):
+            raise ValueError(f"{what}: cached answer for module {k} must be a bool, got {v!r}")
+        out[int(k)] = bool(v)
+    return out
+
+
+def _item_repr(item: Answered | Executed) -> str:
+    parts = []
+    for name in item.__dataclass_fields__:
+        v = getattr(item, name)
+        parts.append(f"{name}={dict(v) if isinstance(v, Mapping) else v!r}")
+    return f"{type(item).__name__}({', '.join(parts)})"
+
+
+@dataclass(frozen=True, eq=True)
+class Answered:
+    """An expert answer for ``module`` (topological index).
+
+    ``value`` is the expert's answer, ``differed`` whether it differed from the
+    module's own output at that moment (the robot sees both, not which is right),
+    ``cache`` the answers in effect just before this answer (index -> value; stored
+    read-only, since the beliefs keep the items).
+    """
+
+    module: int
+    value: bool
+    differed: bool
+    cache: Mapping[int, bool] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.module, bool) or not isinstance(self.module, int | np.integer):
+            raise ValueError(f"Answered.module must be a module index, got {self.module!r}")
+        object.__setattr__(self, "module", int(self.module))
+        for name in ("value", "differed"):
+            v = getattr(self, name)
+            if not isinstance(v, bool | np.bool_):
+                raise ValueError(f"Answered.{name} must be a bool, got {v!r}")
+            object.__setattr__(self, name, bool(v))
+        object.__setattr__(self, "cache", _read_only(self.cache, "Answered"))
+
+    def key(self) -> tuple[object, ...]:
+        """Identifies items with the same likelihood (used to merge repeats)."""
+        return ("a", self.module, self.value, self.differed, tuple(sorted(self.cache.items())))
+
+    def __hash__(self) -> int:
+        return hash(self.key())
+
+    def __repr__(self) -> str:
+        return _item_repr(self)
+
+
+@dataclass(frozen=True, eq=True)
+class Executed:
+    """An execution's outcome with the answers in effect at that moment (read-only)."""
+
+    success: bool
+    cache: Mapping[int, bool] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.success, bool | np.bool_):
+            raise ValueError(f"Executed.success must be a bool, got {self.success!r}")
+        object.__setattr__(self, "success", bool(self.success))
+        object.__setattr__(self, "cache", _read_only(self.cache, "Executed"))
+
+    def key(self) -> tuple[object, ...]:
+        """Identifies items with the same likelihood (used to merge repeats)."""
+        return ("x", self.success, tuple(sorted(self.cache.items())))
+
+    def __hash__(self) -> int:
+        return hash(self.key())
+
+    def __repr__(self) -> str:
+        return _item_repr(self)
+
+
+Evidence = Answered | Executed
+"""One evidence item."""
+
+
+def cache_after(graph: ModuleGraph, item: Evidence) -> dict[int, bool]:
+    """The answers in effect after ``item`` (a new answer invalidates its descendants')."""
+    if isinstance(item, Executed):
+        return dict(item.cache)
+    below = set(graph.descendant_indices(item.module))
+    out = {k: v for k, v in item.cache.items() if k not in below}
+    out[item.module] = item.value
+    return out
+
+
+# ---- bit rows <-> numpy --------------------------------------------------------------
+
+
+def rows_to_bool(rows: Sequence[int], width: int) -> BoolArray:
+    """Bit rows (Python ints) as a (len(rows), width) boolean matrix."""
+    nbytes = max(1, (width + 7) // 8)
+    buf = b"".join(r.to_bytes(nbytes, "little") for r in rows)
+    raw = np.frombuffer(buf, dtype=np.uint8).reshape(len(rows), nbytes)
+    bits: BoolArray = np.unpackbits(raw, axis=1, count=width, bitorder="little").astype(bool)
+    return bits
+
+
+def row_to_bool(row: int, width: int) -> BoolArray:
+    """One bit row as a boolean vector of length ``width``."""
+    raw = np.frombuffer(row.to_bytes(max(1, (width + 7) // 8), "little"), dtype=np.uint8)
+    bits: BoolArray = np.unpackbits(raw, count=width, bitorder="little").astype(bool)
+    return bits
+
+
+def bool_to_rows(matrix: BoolArray) -> list[int]:
+    """A (rows, width) boolean matrix as bit rows (bit p of row i = matrix[i, p])."""
+    packed = np.packbits(np.asarray(matrix, dtype=bool), axis=1, bitorder="little")
+    return [int.from_bytes(r.tobytes(), "little") for r in packed]
+
+
+def rows_to_words(rows: Sequence[int], width: int) -> npt.NDArray[np.uint64]:
+    """Bit rows as a (len(rows), ceil(width / 64)) little-endian uint64 array."""
+    words = max(1, (width + 63) // 64)
+    buf = b"".join(r.to_bytes(8 * words, "little") for r in rows)
+    return np.frombuffer(buf, dtype="<u8").reshape(len(rows), words).astype(np.uint64)
+
+
+def words_to_rows(words: npt.NDArray[np.uint64]) -> list[int]:
+    """The inverse of :func:`rows_to_words`."""
+    w = np.ascontiguousarray(words, dtype="<u8")
+    return [int.from_bytes(r.tobytes(), "little") for r in w]
+
+
+# ---- the packed world -----------------------------------------------------------------
+
+
+def _unit_array(values: object, n: int, what: str) -> FloatArray:
+    arr = np.array(values, dtype=np.float64).reshape(-1)
+    if arr.shape != (n,):
+        raise ValueError(f"{what} must have one value per module ({n}), got shape {arr.shape}")
+    if np.any(~((arr >= 0.0) & (arr <= 1.0))):
+        raise ValueError(f"{what} must be in [0, 1] (and not NaN)")
+    return arr
+
+
+Plan = tuple[tuple[int, int], ...]
+"""Modules to (re)compute in order, each with -1 (evaluate its gate) or its cached 0/1."""
+
+
+@dataclass(frozen=True, slots=True)
+class Step:
+    """How to get the value one item's likelihood reads (the action's output for an
+    execution, the answered module's gate for an answer).
+
+    ``plan`` computes module outputs first. If ``cone`` is not None the value is the
+    AND of "correct" over ``cone`` (or 0 if ``blocked``): in a region of AND gates a
+    module's output is True iff every uncached module above it is correct and every
+    cached answer bounding them is True, one operation per module instead of one per
+    edge (the plan is then empty).
+    """
+
+    plan: Plan
+    cone: tuple[int, ...] | None = None
+    blocked: bool = False
+
+
+def _cache_bits(cache: Mapping[int, bool]) -> tuple[int, int]:
+    """(bit set of modules cached True, bit set of modules cached False)."""
+    t = f = 0
+    for k, v in cache.items():
+        if v:
+            t |= 1 << k
+        else:
+            f |= 1 << k
+    return t, f
+
+
+def _dominates(x: tuple[int, int], y: tuple[int, int]) -> bool:
+    """Whether every output under cache ``x`` is >= its output under ``y`` for every fault
+    vector: rank each module cached False < uncached < cached True; x must rank every
+    module at least as high as y (outputs are monotone in their inputs)."""
+    return not (y[0] & ~x[0]) and not (x[1] & ~y[1])
+
+
+class EvidenceLog:
+    """The evidence as replayed for likelihoods.
+
+    Repeats are merged (an item seen k times counts k times). An execution implied by
+    another is dropped: outputs only grow when a cached answer rises (False < the
+    module's own output < True), so a failure under answers that rank every module at
+    least as high implies the failure under the lower ones, and a success implies the
+    success under higher ones; the likelihood is unchanged and a Query-then-Execute
+    loop replays one failure, not one per round. Each kept item carries a
+    :class:`Step` whose plan only recomputes the modules its value reads (the cone of
+    uncached modules above its target, bounded by cached answers) that are not still
+    valid from earlier items (an output stays valid until a cached answer at or above
+    it changes).
+    """
+
+    def __init__(self, world: PackedWorld) -> None:
+        self.world = world
+        self.items: list[Evidence] = []
+        self.counts: list[int] = []
+        self.steps: list[Step] = []
+        self._keys: list[tuple[object, ...]] = []
+        self._bits: list[tuple[bool, tuple[int, int]] | None] = []  # executions: outcome, cache
+        self._before: list[tuple[int, Mapping[int, bool]]] = []  # replay state before each
+        self._where: dict[tuple[object, ...], int] = {}
+        self._valid = 0  # bit set of modules whose output row is valid after the last plan
+        self._cache: Mapping[int, bool] = {}
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def copy(self) -> EvidenceLog:
+        new = EvidenceLog(self.world)
+        new.items, new.counts, new.steps = list(self.items), list(self.counts), list(self.steps)
+        new._keys, new._bits, new._before = list(self._keys), list(self._bits), list(self._before)
+        new._where = dict(self._where)
+        new._valid, new._cache = self._valid, self._cache
+        return new
+
+    def add(self, item: Evidence) -> Step:
+        """Add ``item`` to the log; returns its step computed from scratch (for
+        evaluating it on fresh fault vectors)."""
+        key = item.key()
+        fresh = self.world.compile(item)
+        pos = self._where.get(key)
+        if pos is not None:
+            self.counts[pos] += 1
+            return fresh
+        if isinstance(item, Executed):
+            bits = _cache_bits(item.cache)
+            drop: list[int] = []
+            for i, entry in enumerate(self._bits):
+                if entry is None or entry[0] != item.success:
+                    continue
+                other = entry[1]
+                hi, lo = (other, bits) if not item.success else (bits, other)
+                if _dominates(hi, lo):  # the earlier execution implies this one
+                    return fresh
+                if _dominates(lo, hi):  # this one implies the earlier one
+                    drop.append(i)
+            if drop:
+                self._rebuild(drop)
+        self._append(item, 1, key, fresh)
+        return fresh
+
+    def _append(self, item: Evidence, count: int, key: tuple[object, ...], step: Step) -> None:
+        w = self.world
+        self._before.append((self._valid, self._cache))
+        valid = self._valid
+        for k in self._cache.keys() | item.cache.keys():
+            if self._cache.get(k) != item.cache.get(k):
+                valid &= ~w.down[k]
+        if step.cone is None:
+            plan = tuple(s for s in step.plan if not (valid >> s[0]) & 1)
+            for i, _ in step.plan:
+                valid |= 1 << i
+            step = Step(plan)
+        self._where[key] = len(self.items)
+        self.items.append(item)
+        self.counts.append(count)
+        self.steps.append(step)
+        self._keys.append(key)
+        self._bits.append(
+            (item.success, _cache_bits(item.cache)) if isinstance(item, Executed) else None
+        )
+        self._valid, self._cache = valid, item.cache
+
+    def _rebuild(self, drop: list[int]) -> None:
+        """Remove the items at ``drop``; recompile the plans of the items after them."""
+        start = min(drop)
+        gone = set(drop)
+        tail = [
+            (self.items[i], self.counts[i], self._keys[i])
+            for i in range(start, len(self.items))
+            if i not in gone
+        ]
+        for i in drop:
+            del self._where[self._keys[i]]
+        self._valid, self._cache = self._before[start]
+        for lst in (self.items, self.counts, self.steps, self._keys, self._bits, self._before):
+            del lst[start:]
+        for it, count, key in tail:
+            self._append(it, count, key, self.world.compile(it))
+
+
+@dataclass(frozen=True, slots=True)
+class Constraint:
+    """A deterministic fact one evidence item states: ``kind`` of ``module`` must be ``value``.
+
+    kind "out": the action's output under the item's cache (executions);
+    "own": the module's own policy output (its gate if correct, False if faulty);
+    "gate": its gate of its parents' outputs (the noise-free expert answer).
+    """
+
+    kind: str
+    module: int
+    value: bool
+
+
+class PackedWorld:
+    """The logic-gate world of one graph, evaluated over many fault vectors at once.
+
+    ``prior`` are the prior confidences (probability a module is correct) and
+    ``expert`` the expert confidences, both in topological order. Rows: ``notz[i]``
+    has bit p set iff vector p has module i correct; ``full`` has every bit set.
+    """
+
+    def __init__(
+        self,
+        graph: ModuleGraph,
+        prior: npt.ArrayLike | None = None,
+        expert: npt.ArrayLike | None = None,
+    ) -> None:
+        n = len(graph.order)
+        self.graph = graph
+        self.n = n
+        self.prior_confidence = _unit_array(
+            graph.prior_confidence if prior is None else prior, n, "prior"
+        )
+        self.fault_prior: FloatArray = 1.0 - self.prior_confidence
+        self.expert = _unit_array(
+            graph.expert_confidences if expert is None else expert, n, "expert"
+        )
+        self.parents: list[tuple[int, ...]] = [graph.parent_indices(i) for i in range(n)]
+        self.is_and: list[bool] = [bool(x) for x in graph.is_and]
+        self.takes_state: list[bool] = [graph.takes_state(i) for i in range(n)]
+        self.leaf = n - 1  # the only leaf is last in topological order
+        down = [1 << i for i in range(n)]
+        for i in reversed(range(n)):
+            for p in self.parents[i]:
+                down[p] |= down[i]
+        self.down = down  # bit set of i and its descendants
+        self._parent_mask = [sum(1 << p for p in ps) for ps in self.parents]
+        self._log_c = [math.log(c) if c > 0 else -math.inf for c in self.expert]
+        self._log_1mc = [math.log1p(-c) if c < 1 else -math.inf for c in self.expert]
+
+    def check(self, item: Evidence) -> None:
+        """Reject items that name modules the graph does not have."""
+        if not isinstance(item, Answered | Executed):
+            raise TypeError(f"not an evidence item: {item!r}")
+        if isinstance(item, Answered) and not 0 <= item.module < self.n:
+            raise ValueError(f"{item!r}: module index out of range 0..{self.n - 1}")
+        for k in item.cache:
+            if not 0 <= k < self.n:
+                raise ValueError(f"{item!r}: cached module {k} out of range 0..{self.n - 1}")
+
+    # ---- gates -----------------------------------------------------------------------
+    def gate(self, i: int, out: Sequence[int], full: int) -> int:
+        """Module ``i``'s gate over its parents' output rows."""
+        if self.is_and[i]:
+            v = full
+            for p in self.parents[i]:
+                v &= out[p]
+            return v
+        if self.takes_state[i]:
+            return full
+        v = 0
+        for p in self.parents[i]:
+            v |= out[p]
+        return v
+
+    def plan(self, cache: Mapping[int, bool]) -> Plan:
+        """Every module in topological order, cached ones as constants."""
+        return tuple((i, -1 if i not in cache else int(cache[i])) for i in range(self.n))
+
+    def compile(self, item: Evidence) -> Step:
+        """The step computing just what ``item``'s likelihood reads: the action (an
+        execution) or the answered module's parents, the uncached modules above them,
+        and the cached answers that bound them."""
+        cache = item.cache
+        if isinstance(item, Executed):
+            todo = 1 << self.leaf
+            and_target = self.is_and[self.leaf] and self.leaf not in cache
+        else:
+            todo = self._parent_mask[item.module]
+            and_target = self.is_and[item.module]
+        cached = 0
+        for k in cache:
+            cached |= 1 << k
+        seen = 0
+        while todo:  # highest index first: every parent comes later, each module once
+            i = todo.bit_length() - 1
+            bit = 1 << i
+            todo ^= bit
+            seen |= bit
+            if not cached & bit:
+                todo |= self._parent_mask[i] & ~seen
+        members: list[int] = []
+        while seen:
+            low = seen & -seen
+            members.append(low.bit_length() - 1)
+            seen ^= low
+        plan = tuple((i, -1 if i not in cache else int(cache[i])) for i in members)
+        cone = tuple(i for i, c in plan if c < 0)
+        if and_target and all(self.is_and[i] for i in cone):
+            return Step((), cone, any(c == 0 for _, c in plan))
+        return Step(plan)
+
+    def run(self, out: list[int], notz: Sequence[int], full: int, plan: Plan) -> None:
+        """Apply ``plan`` to the output rows ``out``."""
+        parents, is_and, state = self.parents, self.is_and, self.takes_state
+        for i, c in plan:
+            if c >= 0:
+                out[i] = full if c else 0
+            elif is_and[i]:
+                v = notz[i]
+                for p in parents[i]:
+                    v &= out[p]
+                out[i] = v
+            elif state[i]:
+                out[i] = notz[i]
+            else:
+                v = 0
+                for p in parents[i]:
+                    v |= out[p]
+                out[i] = v & notz[i]
+
+    def forward(self, notz: Sequence[int], full: int, cache: Mapping[int, bool]) -> list[int]:
+        """Every module's output row under ``cache``."""
+        out = [0] * self.n
+        self.run(out, notz, full, self.plan(cache))
+        return out
+
+    def value(
+        self, item: Evidence, step: Step, out: list[int], notz: Sequence[int], full: int
+    ) -> int:
+        """Run ``step`` and return the row ``item`` reads (action output or answer gate)."""
+        if step.cone is not None:
+            if step.blocked:
+                return 0
+            v = full
+            for j in step.cone:
+                v &= notz[j]
+            return v
+        self.run(out, notz, full, step.plan)
+        if isinstance(item, Executed):
+            return out[self.leaf]
+        return self.gate(item.module, out, full)
+
+    def item_value(self, item: Evidence, notz: Sequence[int], full: int) -> int:
+        """The row ``item`` reads, computed from scratch."""
+        return self.value(item, self.compile(item), [0] * self.n, notz, full)
+
+    # ---- one evidence item -------------------------------------------------------------
+    def constraints(self, item: Evidence) -> list[Constraint]:
+        """The deterministic facts of ``item`` (a c_expert of 1 or 0 makes the answer one)."""
+        if isinstance(item, Executed):
+            return [Constraint("out", self.leaf, item.success)]
+        m = item.module
+        cons = [Constraint("own", m, item.value != item.differed)]
+        c = self.expert[m]
+        if c == 1.0:
+            cons.append(Constraint("gate", m, item.value))
+        elif c == 0.0:
+            cons.append(Constraint("gate", m, not item.value))
+        return cons
+
+    def item_bits(
+        self, item: Evidence, value: int, notz: Sequence[int], full: int
+    ) -> tuple[int, int | None]:
+        """From the row ``item`` reads: (vectors consistent with its deterministic facts,
+        vectors whose noise-free answer equals the given one, or None if the answer
+        carries no noise factor)."""
+        if isinstance(item, Executed):
+            return (value if item.success else ~value & full), None
+        m = item.module
+        own = value & notz[m]
+        ok = own if item.value != item.differed else ~own & full
+        agree = value if item.value else ~value & full
+        c = self.expert[m]
+        if c == 1.0:
+            return ok & agree, None
+        if c == 0.0:
+            return ok & ~agree, None
+        return ok, agree
+
+    def item_loglik(self, item: Evidence, ok: int, agree: int | None, width: int) -> FloatArray:
+        """Per-vector log-likelihood of ``item`` from its bits (-inf where impossible)."""
+        okb = row_to_bool(ok, width)
+        if agree is None or not isinstance(item, Answered):
+            return np.where(okb, 0.0, -np.inf)
+        m = item.module
+        ll = np.where(row_to_bool(agree, width), self._log_c[m], self._log_1mc[m])
+        return np.where(okb, ll, -np.inf)
+
+    def item_factor(self, item: Evidence, ok: int, agree: int | None, width: int) -> FloatArray:
+        """Per-vector likelihood of ``item`` (0 where impossible)."""
+        okb = row_to_bool(ok, width).astype(np.float64)
+        if agree is None or not isinstance(item, Answered):
+            return okb
+        c = float(self.expert[item.module])
+        return okb * np.where(row_to_bool(agree, width), c, 1.0 - c)
+
+    # ---- all evidence --------------------------------------------------------------------
+    def loglik(self, notz: Sequence[int], full: int, width: int, log: EvidenceLog) -> FloatArray:
+        """Per-vector log-likelihood of all the evidence in ``log`` (-inf where impossible)."""
+        bad = 0
+        agrees: list[int] = []
+        gain: list[float] = []  # log c - log(1 - c), times the repeat count
+        base = 0.0  # sum of count * log(1 - c): the log-likelihood if no answer agreed
+        out = [0] * self.n
+        for item, count, step in zip(log.items, log.counts, log.steps, strict=True):
+            ok, agree = self.item_bits(item, self.value(item, step, out, notz, full), notz, full)
+            bad |= ~ok & full
+            if agree is not None and isinstance(item, Answered):
+                m = item.module
+                agrees.append(agree)
+                gain.append(count * (self._log_c[m] - self._log_1mc[m]))
+                base += count * self._log_1mc[m]
+        total = np.full(width, base)
+        if agrees:
+            total += np.asarray(gain) @ rows_to_bool(agrees, width)
+        return np.where(row_to_bool(bad, width), -np.inf, total)
+
+    def violations(
+        self, notz: Sequence[int], full: int, log: EvidenceLog
+    ) -> list[tuple[Evidence, Constraint, int]]:
+        """Every (item, constraint, vectors violating it) with at least one violation."""
+        found: list[tuple[Evidence, Constraint, int]] = []
+        out = [0] * self.n
+        for item, step in zip(log.items, log.steps, strict=True):
+            value = self.value(item, step, out, notz, full)
+            for con in self.constraints(item):
+                val = value & notz[con.module] if con.kind == "own" else value
+                bad = (~val & full) if con.value else val
+                if bad:
+                    found.append((item, con, bad))
+        return found
+
+    def support(self, con: Constraint, cache: Mapping[int, bool]) -> list[int]:
+        """Modules whose faults can change the constrained value under ``cache``: the
+        uncached modules above it (and the module itself for "own" and "out")."""
+        if con.kind == "out" and con.module in cache:
+            return []
+        start = list(self.parents[con.module])
+        seen: set[int] = set() if con.kind == "gate" else {con.module}
+        stack = [p for p in start if p not in cache]
+        while stack:
+            j = stack.pop()
+            if j in seen:
+                continue
+            seen.add(j)
+            stack.extend(p for p in self.parents[j] if p not in cache)
+        return sorted(seen)
+
+
+# ---- what both beliefs share ------------------------------------------------------------
+
+
+class PackedBelief:
+    """A weighted set of fault vectors stored as bit rows (the beliefs' common part).
+
+    Subclasses set ``world``, ``_notz`` (row i: vectors with module i correct),
+    ``_full`` (all ``_width`` bits set) and ``_evidence``, and implement
+    :meth:`_weights` and :meth:`fault_probability`.
+    """
+
+    world: PackedWorld
+    _notz: list[int]
+    _full: int
+    _width: int
+    _evidence: list[Evidence]
+
+    def _weights(self) -> FloatArray:
+        """Posterior weight of every stored vector (summing to 1)."""
+        raise NotImplementedError
+
+    def fault_probability(self) -> FloatArray:
+        """Posterior P(module i faulty | evidence), topological order."""
+        raise NotImplementedError
+
+    @property
+    def graph(self) -> ModuleGraph:
+        return self.world.graph
+
+    @property
+    def evidence(self) -> tuple[Evidence, ...]:
+        """The evidence so far, in the order it was given."""
+        return tuple(self._evidence)
+
+    @property
+    def current_cache(self) -> dict[int, bool]:
+        """The answers in effect after the last evidence item (none before any)."""
+        if not self._evidence:
+            return {}
+        return cache_after(self.world.graph, self._evidence[-1])
+
+    def confidence(self) -> FloatArray:
+        """Posterior P(module i correct | evidence): the posterior confidence."""
+        return 1.0 - self.fault_probability()
+
+    def _resolve_cache(self, cache: Mapping[int, bool] | None) -> dict[int, bool]:
+        c = self.current_cache if cache is None else _check_cache(cache, "cache")
+        for k in c:
+            if not 0 <= k < self.world.n:
+                raise ValueError(f"cached module {k} out of range 0..{self.world.n - 1}")
+        return c
+
+    def output_probability(self, cache: Mapping[int, bool] | None = None) -> FloatArray:
+        """Posterior P(module i's output is True, i.e. right for the task) under ``cache``
+        (default: the answers in effect now)."""
+        c = self._resolve_cache(cache)
+        out = self.world.forward(self._notz, self._full, c)
+        p = np.clip(rows_to_bool(out, self._width).astype(np.float64) @ self._weights(), 0, 1)
+        for i, row in enumerate(out):  # certain outputs exactly (no rounding in the sum)
+            if row == 0 or row == self._full:
+                p[i] = 1.0 if row else 0.0
+        return p
+
+    def success_probability(self, cache: Mapping[int, bool] | None = None) -> float:
+        """Posterior probability that executing now, with ``cache`` in effect, succeeds."""
+        c = self._resolve_cache(cache)
+        row = self.world.item_value(Executed(True, c), self._notz, self._full)
+        if row == 0 or row == self._full:
+            return 1.0 if row else 0.0
+        hit = row_to_bool(row, self._width)
+        return float(min(1.0, max(0.0, float(self._weights()[hit].sum()))))
+
+    def answer_validity(self, cache: Mapping[int, bool] | None = None) -> dict[int, float]:
+        """For every cached answer (default: those in effect now), the posterior probability
+        that its value is the task-correct one (True, what a fully correct pipeline carries).
+
+        An answer's value is observed, and under the gate semantics True is right for
+        the task, so this is 1.0 for True answers and 0.0 for False ones (an answer given
+        over a wrong upstream output, or a flipped one): it says which cached answers are
+        known to be worthless and must be asked again once upstream is fixed.
+        """
+        c = self._resolve_cache(cache)
+        p = self.output_probability(c)
+        return {m: float(p[m]) for m in sorted(c)}
