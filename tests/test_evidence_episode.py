@@ -74,3 +74,28 @@ def test_the_belief_sees_no_hidden_state():
     assert kinds <= {"Answered", "Executed"}
     for e in ep.belief.evidence:
         assert set(vars(e)) <= {"module", "value", "differed", "cache", "success"}
+
+
+def test_value_of_information_needs_a_belief_and_follows_the_exact_gain():
+    import pytest
+
+    from modularhil.belief import ExactBelief, Executed, posterior_view
+    from modularhil.graph import chain
+    from modularhil.selectors import ValueOfInformation, make_selector
+    from modularhil.view import SelectionView
+
+    voi = make_selector("voi")
+    assert isinstance(voi, ValueOfInformation)
+    with pytest.raises(ValueError, match="posterior view"):
+        voi.select(SelectionView.create([0.5, 0.5], [0.3, 0.3]))
+    g = chain(["a", "b", "c"], confidence=[0.9, 0.5, 0.8], query_cost=[0.3, 0.3, 0.6])
+    belief = ExactBelief(g)
+    belief.update(Executed(False, {}))
+    view = posterior_view(SelectionView.from_graph(g), belief)
+    now = belief.success_probability()
+    gains = [belief.success_if_asked(i) - now for i in range(3)]
+    # by hand: fixing b (the likeliest fault) gains most per cost
+    p_fail = 1 - 0.9 * 0.5 * 0.8
+    assert gains[1] == pytest.approx(0.9 * 0.5 * 0.8 / p_fail)  # P(a, c right, b wrong | fail)
+    assert gains[0] == pytest.approx(0.1 * 0.5 * 0.8 / p_fail)
+    assert voi.select(view) == int(np.argmax(np.array(gains) / [0.3, 0.3, 0.6]))

@@ -164,6 +164,13 @@ def reproduce(
     workers: Annotated[
         int | None, typer.Option(help="Local worker processes (default: all cores).")
     ] = None,
+    beyond: Annotated[
+        bool | None,
+        typer.Option(
+            help="Also run the evidence-aware study (beyond the paper): its figure and "
+            "report section. Default: on when every figure is drawn."
+        ),
+    ] = None,
 ) -> None:
     """Run the paper's synthetic study: every figure's grid, the figures and report.md.
 
@@ -206,6 +213,7 @@ def reproduce(
             scheduler=scheduler,
             progress=lambda k: bar.advance(task, k),
             total=lambda k: bar.update(task, total=k),
+            beyond=beyond,
         )
     out.print(
         f"{result.cells} cells x {trials} trials in {result.grid_wall_s:.1f} s -> {result.out}\n"

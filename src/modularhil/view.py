@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -37,6 +38,9 @@ class SelectionView:
     asked: BoolArray
     expert_confidence: FloatArray
     t: int = 0
+    belief: Any = None
+    """The belief over faulty modules behind a posterior view (evidence-aware
+    option); None for the paper's views."""
 
     def __post_init__(self) -> None:
         n = len(self.names)

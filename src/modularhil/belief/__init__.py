@@ -95,4 +95,5 @@ def posterior_view(
         view.asked.copy(),
         view.expert_confidence.copy(),
         view.t,
+        belief,
     )

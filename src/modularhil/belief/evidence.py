@@ -668,6 +668,35 @@ class PackedBelief:
         hit = row_to_bool(row, self._width)
         return float(min(1.0, max(0.0, float(self._weights()[hit].sum()))))
 
+    def success_if_asked(self, module: int, cache: Mapping[int, bool] | None = None) -> float:
+        """Posterior probability that an execution succeeds right after asking ``module``
+        (with ``cache`` in effect, default: now), before knowing the answer.
+
+        A noise-free answer makes ``module`` output its gate, exactly as if it were
+        correct; a flipped one (probability 1 - c_expert) is counted as a False output,
+        which slightly undercounts flips that happen to turn a False gate into True.
+        """
+        if not 0 <= module < self.world.n:
+            raise ValueError(f"module {module} out of range 0..{self.world.n - 1}")
+        c = self._resolve_cache(cache)
+        c.pop(module, None)
+        for d in range(self.world.n):  # a new answer invalidates those below it
+            if d != module and (self.world.down[module] >> d) & 1:
+                c.pop(d, None)
+        w = self._weights()
+        ce = float(self.world.expert[module])
+
+        def success(row_i: int) -> float:
+            notz = list(self._notz)
+            notz[module] = row_i
+            leaf = self.world.forward(notz, self._full, c)[self.world.leaf]
+            if leaf == 0 or leaf == self._full:
+                return 1.0 if leaf else 0.0
+            return float(w[row_to_bool(leaf, self._width)].sum())
+
+        fixed = success(self._full)
+        return fixed if ce >= 1.0 else ce * fixed + (1.0 - ce) * success(0)
+
     def answer_validity(self, cache: Mapping[int, bool] | None = None) -> dict[int, float]:
         """For every cached answer (default: those in effect now), the posterior probability
         that its value is the task-correct one (True, what a fully correct pipeline carries).

@@ -7,15 +7,19 @@ and metric), each figure as PNG and PDF, and ``report.md``.
 
 from __future__ import annotations
 
+import json
 import os
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import pandas as pd
 
+from modularhil.experiments.beyond import BeyondGrid, run_beyond
+from modularhil.experiments.beyond_figure import beyond_section, draw_beyond
 from modularhil.experiments.figures import Summary, draw_all
 from modularhil.experiments.grids import FIGURE_NAMES, cells_for
 from modularhil.experiments.report import build_report
@@ -41,6 +45,20 @@ def figure_names(only: list[str] | None) -> tuple[str, ...]:
     return names
 
 
+def _beyond_rows(out: Path, trials: int, seed: int, workers: int | None) -> list[dict[str, Any]]:
+    """The evidence-aware study's rows (kept in beyond.parquet; reused when the
+    trials and seed match)."""
+    path = out / "beyond.parquet"
+    meta = out / "beyond.json"
+    same = meta.exists() and json.loads(meta.read_text()) == {"trials": trials, "seed": seed}
+    if path.exists() and same:
+        return list(pd.read_parquet(path).to_dict("records"))
+    rows = run_beyond(BeyondGrid(), trials, seed, workers or os.cpu_count() or 1)
+    write_atomic_parquet(pd.DataFrame(rows), path)
+    (out / "beyond.json").write_text(json.dumps({"trials": trials, "seed": seed}))
+    return rows
+
+
 def _draw_one(summary: pd.DataFrame, out: Path, name: str, trials: int) -> list[Path]:
     return draw_all(summary, out, (name,), trials)
 
@@ -55,10 +73,13 @@ def reproduce(
     scheduler: str | None = None,
     progress: Progress | None = None,
     total: Callable[[int], None] | None = None,
+    beyond: bool | None = None,
 ) -> Reproduction:
     """Run (or resume) the grids of the named figures (default: all) and write everything.
 
     ``total`` is told the number of cells first; ``progress`` is told as cells finish.
+    ``beyond`` (default: when every figure is drawn) adds the evidence-aware study,
+    its figure and its report section (:mod:`modularhil.experiments.beyond`).
     """
     names = figure_names(only)
     cells = cells_for(names)
@@ -83,6 +104,10 @@ def reproduce(
         figures = draw_all(summary, out, names, trials)
     report = out / "report.md"
     text = build_report(Summary(summary), trials, seed, wall, list(names))
+    if beyond if beyond is not None else only is None:
+        rows = _beyond_rows(out, trials, seed, workers)
+        figures += draw_beyond(rows, out)
+        text = text.rstrip("\n") + "\n\n" + beyond_section(rows, trials)
     tmp = report.with_name("report.md.tmp")
     tmp.write_text(text, encoding="utf-8")
     tmp.replace(report)

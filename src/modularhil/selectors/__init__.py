@@ -12,6 +12,7 @@ from modularhil.selectors.graph_query import GraphQuery
 from modularhil.selectors.mip import MIP
 from modularhil.selectors.never import NeverQuery
 from modularhil.selectors.topo import TopoQuery
+from modularhil.selectors.value_of_information import ValueOfInformation
 
 SELECTORS: dict[str, type[ModuleSelector]] = {
     cls.name: cls
@@ -25,22 +26,24 @@ SELECTORS: dict[str, type[ModuleSelector]] = {
         GraphQuery,
     )
 }
-"""Selector classes by their command-line name."""
+"""Selector classes by their command-line name (the paper's seven)."""
+
+EVIDENCE_SELECTORS: dict[str, type[ModuleSelector]] = {ValueOfInformation.name: ValueOfInformation}
+"""Selectors that need the evidence-aware option's posterior view (beyond the paper)."""
 
 
 def make_selector(name: str, **params: Any) -> ModuleSelector:
     """Build a selector by name (``never``, ``topo``, ``confidence``, ``brute-force``,
     ``mip``, ``binary-tree``, ``graph``); ``params`` go to its constructor."""
-    try:
-        cls = SELECTORS[name]
-    except KeyError:
-        raise ValueError(
-            f"unknown selector {name!r} (choose from {', '.join(SELECTORS)})"
-        ) from None
+    cls = SELECTORS.get(name) or EVIDENCE_SELECTORS.get(name)
+    if cls is None:
+        names = ", ".join([*SELECTORS, *EVIDENCE_SELECTORS])
+        raise ValueError(f"unknown selector {name!r} (choose from {names})")
     return cls(**params)
 
 
 __all__ = [
+    "EVIDENCE_SELECTORS",
     "MIP",
     "SELECTORS",
     "TIE_TOL",
@@ -51,6 +54,7 @@ __all__ = [
     "ModuleSelector",
     "NeverQuery",
     "TopoQuery",
+    "ValueOfInformation",
     "earliest_min",
     "make_selector",
 ]

@@ -1,0 +1,143 @@
+"""Beyond the paper: the evidence-aware option against the paper's best combination.
+
+Over the confidence-overlap grid (1, 0.1) ... (0.6, 0.5), the four structures and
+c_expert in {1, 0.8, 0.6} (N = 10, 3 low modules, Q = 0.32), every trial is played by
+
+- ``paper``: GraphQuery + QUC-WA on the paper's confidences (prior until answered);
+- ``evidence``: GraphQuery + QUC-WA on posterior confidences, with the guard that
+  never repeats an execution the evidence says must fail;
+- ``evidence-voi``: the value-of-information selector + QUC-WA, evidence-aware.
+
+All three see the same trials (graphs, faults, expert noise). Results are one row
+per (world, method, trial) with the paper's metrics.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass
+from typing import Any
+
+from modularhil.driver import drive
+from modularhil.querying import make_algorithm
+from modularhil.selectors import GraphQuery, ValueOfInformation
+from modularhil.sim.engine import LogicEpisode, LogicTrial, TrialResult, horizon_for
+from modularhil.sim.evidence_episode import EvidenceEpisode, KnownFailureGuard
+from modularhil.sim.generator import STRUCTURES, WorldSetting, sample_trial
+
+OVERLAP = ((1.0, 0.1), (0.9, 0.2), (0.8, 0.3), (0.7, 0.4), (0.6, 0.5))
+EXPERTS = (1.0, 0.8, 0.6)
+METHODS = ("paper", "evidence", "evidence-voi")
+LABELS = {
+    "paper": "GraphQuery + QUC-WA (paper)",
+    "evidence": "GraphQuery + QUC-WA, evidence-aware",
+    "evidence-voi": "ValueOfInformation + QUC-WA, evidence-aware",
+}
+
+
+@dataclass(frozen=True)
+class BeyondGrid:
+    overlap: tuple[tuple[float, float], ...] = OVERLAP
+    structures: tuple[str, ...] = tuple(STRUCTURES)
+    experts: tuple[float, ...] = EXPERTS
+    modules: int = 10
+    low: int = 3
+    query_cost: float = 0.32
+
+    def worlds(self) -> list[WorldSetting]:
+        return [
+            WorldSetting(self.modules, s, ch, cl, self.low, self.query_cost, 0.0, ce)
+            for s in self.structures
+            for ce in self.experts
+            for ch, cl in self.overlap
+        ]
+
+
+def play_method(lt: LogicTrial, method: str, horizon: int) -> Any:
+    if method == "paper":
+        return drive(LogicEpisode(lt), GraphQuery(), make_algorithm("quc-wa"), horizon)
+    ep = EvidenceEpisode(lt)
+    selector = ValueOfInformation() if method == "evidence-voi" else GraphQuery()
+    guard = KnownFailureGuard(make_algorithm("quc-wa"), ep.success_now)
+    return drive(ep, selector, guard, horizon)
+
+
+def play_beyond_world(world: dict[str, Any], trials: int, seed: int) -> list[dict[str, Any]]:
+    """Rows for one world: every method on the same ``trials`` trials."""
+    w = WorldSetting(**world)
+    horizon = horizon_for(w)
+    rows = []
+    for k in range(trials):
+        lt = LogicTrial(sample_trial(w, seed, k))
+        for m in METHODS:
+            outcome = play_method(lt, m, horizon)
+            rows.append(
+                {
+                    **{
+                        ("nominal_query_cost" if f == "query_cost" else f): v
+                        for f, v in world.items()
+                    },
+                    "method": m,
+                    "trial": k,
+                    **TrialResult(k, outcome).metrics(),
+                    "queries": outcome.queries,
+                }
+            )
+    return rows
+
+
+def run_beyond(
+    grid: BeyondGrid,
+    trials: int = 100,
+    seed: int = 0,
+    workers: int = 1,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[dict[str, Any]]:
+    worlds = [asdict(w) for w in grid.worlds()]
+    rows: list[dict[str, Any]] = []
+    if workers <= 1:
+        for i, w in enumerate(worlds):
+            rows += play_beyond_world(w, trials, seed)
+            if progress is not None:
+                progress(i + 1, len(worlds))
+        return rows
+    with ProcessPoolExecutor(workers) as pool:
+        futures = [pool.submit(play_beyond_world, w, trials, seed) for w in worlds]
+        for i, f in enumerate(futures):
+            rows += f.result()
+            if progress is not None:
+                progress(i + 1, len(worlds))
+    return rows
+
+
+def compare(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per world: each method's mean Task Cost and Query Cost, and whether the
+    evidence-aware loop's Task Cost exceeds the paper's by more than sampling error
+    (two standard errors of the paired difference)."""
+    by: dict[tuple[Any, ...], dict[str, list[dict[str, Any]]]] = {}
+    for r in rows:
+        key = (r["structure"], r["expert"], r["c_high"], r["c_low"])
+        by.setdefault(key, {}).setdefault(r["method"], []).append(r)
+    out = []
+    for key, ms in by.items():
+        entry: dict[str, Any] = dict(
+            zip(("structure", "expert", "c_high", "c_low"), key, strict=True)
+        )
+        for m, rs in ms.items():
+            entry[f"{m}_task_cost"] = sum(r["task_cost"] for r in rs) / len(rs)
+            entry[f"{m}_query_cost"] = sum(r["query_cost"] for r in rs) / len(rs)
+        paper = sorted(ms["paper"], key=lambda r: r["trial"])
+        for m in ("evidence", "evidence-voi"):
+            if m not in ms:
+                continue
+            ev = sorted(ms[m], key=lambda r: r["trial"])
+            d = [a["task_cost"] - b["task_cost"] for a, b in zip(ev, paper, strict=True)]
+            n = len(d)
+            mean = sum(d) / n
+            var = sum((x - mean) ** 2 for x in d) / (n - 1) if n > 1 else 0.0
+            se = math.sqrt(var / n)
+            entry[f"{m}_worse"] = mean > 2 * se and mean > 0
+        out.append(entry)
+    return out
