@@ -13,7 +13,7 @@ SMALL = BeyondGrid(overlap=((1.0, 0.1), (0.8, 0.3)), structures=("all-and",), ex
 
 def test_rows_are_paired_and_the_comparison_flags_nothing_spurious():
     rows = run_beyond(SMALL, trials=30, seed=0)
-    assert len(rows) == 2 * 30 * 3
+    assert len(rows) == 2 * 30 * 4
     table = {(t["c_high"], t["c_low"]): t for t in compare(rows)}
     easy, hard = table[(1.0, 0.1)], table[(0.8, 0.3)]
     # identical where confidences do not overlap

@@ -99,3 +99,21 @@ def test_value_of_information_needs_a_belief_and_follows_the_exact_gain():
     assert gains[1] == pytest.approx(0.9 * 0.5 * 0.8 / p_fail)  # P(a, c right, b wrong | fail)
     assert gains[0] == pytest.approx(0.1 * 0.5 * 0.8 / p_fail)
     assert voi.select(view) == int(np.argmax(np.array(gains) / [0.3, 0.3, 0.6]))
+
+
+def test_hybrid_query_scores_each_part_by_its_gate():
+    from modularhil.selectors import GraphQuery, HybridQuery
+    from modularhil.view import SelectionView
+
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        n = int(rng.integers(2, 8))
+        c = rng.uniform(0, 1, n)
+        q = rng.uniform(0, 0.6, n)
+        # all-OR: the same graph as GraphQuery's
+        v = SelectionView.create(c, q, is_and=False)
+        assert HybridQuery().select(v) == GraphQuery().select(v)
+    # all-AND: an autonomous edge costs -ln c >= 1 - c, so low modules are asked sooner
+    v = SelectionView.create([0.55, 0.95], [0.5, 0.5], is_and=True)
+    assert GraphQuery(forced=False).select(v) is None  # 0.45 < 0.5: never worth it
+    assert HybridQuery().select(v) == 0  # -ln 0.55 = 0.598 > 0.5

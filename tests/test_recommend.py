@@ -94,3 +94,18 @@ def test_recommend_cli_json_and_errors(tmp_path):
     r = runner.invoke(app, ["recommend", "--graph", str(g), "--trials", "20"])
     assert r.exit_code == 0, r.output
     assert "recommended:" in r.output
+
+
+def test_beyond_methods_are_candidates_and_win_where_confidences_overlap():
+    import pytest
+
+    from modularhil.experiments.methods import Method
+    from modularhil.experiments.recommend import candidates, recommend
+    from modularhil.sim.generator import WorldSetting
+
+    with pytest.raises(ValueError, match="evidence-aware"):
+        Method("voi", "quc-wa")
+    assert "evidence" not in Method("graph", "quc-wa").to_dict()  # paper cell keys unchanged
+    assert len(candidates(beyond=True)) == len(candidates()) + 4
+    rec = recommend(WorldSetting(10, "all-and", 0.8, 0.3), trials=60, beyond=True)
+    assert rec.chosen.evidence

@@ -245,6 +245,14 @@ def recommend(
     ] = "task_cost",
     trials: Annotated[int, typer.Option(help="Trials per candidate and setting.")] = 100,
     seed: Annotated[int, typer.Option(help="Seed.")] = 0,
+    beyond: Annotated[
+        bool,
+        typer.Option(
+            "--beyond",
+            help="Also consider the methods beyond the paper (the evidence-aware option, "
+            "ValueOfInformation, HybridQuery).",
+        ),
+    ] = False,
     as_json: JsonOpt = False,
 ) -> None:
     """Recommend a module selector and querying algorithm for a system.
@@ -277,8 +285,9 @@ def recommend(
     except ValueError as e:
         raise fail(str(e)) from None
     order = (metric, *[m for m in DEFAULT_ORDER if m != metric])
-    with err.status(f"simulating 30 candidates x {trials} trials..."):
-        rec = run(world, order, trials, seed)
+    n = 30 + (4 if beyond else 0)
+    with err.status(f"simulating {n} candidates x {trials} trials..."):
+        rec = run(world, order, trials, seed, beyond=beyond)
     note = paper_note(rec)
     if as_json:
         payload = {

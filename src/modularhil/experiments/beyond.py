@@ -6,7 +6,8 @@ c_expert in {1, 0.8, 0.6} (N = 10, 3 low modules, Q = 0.32), every trial is play
 - ``paper``: GraphQuery + QUC-WA on the paper's confidences (prior until answered);
 - ``evidence``: GraphQuery + QUC-WA on posterior confidences, with the guard that
   never repeats an execution the evidence says must fail;
-- ``evidence-voi``: the value-of-information selector + QUC-WA, evidence-aware.
+- ``evidence-voi``: the value-of-information selector + QUC-WA, evidence-aware;
+- ``hybrid``: HybridQuery (each module's proxy by its gate) + QUC-WA, paper's rules.
 
 All three see the same trials (graphs, faults, expert noise). Results are one row
 per (world, method, trial) with the paper's metrics.
@@ -22,18 +23,19 @@ from typing import Any
 
 from modularhil.driver import drive
 from modularhil.querying import make_algorithm
-from modularhil.selectors import GraphQuery, ValueOfInformation
+from modularhil.selectors import GraphQuery, HybridQuery, ModuleSelector, ValueOfInformation
 from modularhil.sim.engine import LogicEpisode, LogicTrial, TrialResult, horizon_for
-from modularhil.sim.evidence_episode import EvidenceEpisode, KnownFailureGuard
+from modularhil.sim.evidence_episode import play_evidence
 from modularhil.sim.generator import STRUCTURES, WorldSetting, sample_trial
 
 OVERLAP = ((1.0, 0.1), (0.9, 0.2), (0.8, 0.3), (0.7, 0.4), (0.6, 0.5))
 EXPERTS = (1.0, 0.8, 0.6)
-METHODS = ("paper", "evidence", "evidence-voi")
+METHODS = ("paper", "evidence", "evidence-voi", "hybrid")
 LABELS = {
     "paper": "GraphQuery + QUC-WA (paper)",
     "evidence": "GraphQuery + QUC-WA, evidence-aware",
     "evidence-voi": "ValueOfInformation + QUC-WA, evidence-aware",
+    "hybrid": "HybridQuery + QUC-WA (paper's rules)",
 }
 
 
@@ -56,12 +58,15 @@ class BeyondGrid:
 
 
 def play_method(lt: LogicTrial, method: str, horizon: int) -> Any:
-    if method == "paper":
-        return drive(LogicEpisode(lt), GraphQuery(), make_algorithm("quc-wa"), horizon)
-    ep = EvidenceEpisode(lt)
-    selector = ValueOfInformation() if method == "evidence-voi" else GraphQuery()
-    guard = KnownFailureGuard(make_algorithm("quc-wa"), ep.success_now)
-    return drive(ep, selector, guard, horizon)
+    selector: ModuleSelector = {
+        "paper": GraphQuery,
+        "hybrid": HybridQuery,
+        "evidence": GraphQuery,
+        "evidence-voi": ValueOfInformation,
+    }[method]()
+    if method in ("paper", "hybrid"):
+        return drive(LogicEpisode(lt), selector, make_algorithm("quc-wa"), horizon)
+    return play_evidence(lt, selector, make_algorithm("quc-wa"), horizon)
 
 
 def play_beyond_world(world: dict[str, Any], trials: int, seed: int) -> list[dict[str, Any]]:
@@ -129,7 +134,7 @@ def compare(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
             entry[f"{m}_task_cost"] = sum(r["task_cost"] for r in rs) / len(rs)
             entry[f"{m}_query_cost"] = sum(r["query_cost"] for r in rs) / len(rs)
         paper = sorted(ms["paper"], key=lambda r: r["trial"])
-        for m in ("evidence", "evidence-voi"):
+        for m in ("evidence", "evidence-voi", "hybrid"):
             if m not in ms:
                 continue
             ev = sorted(ms[m], key=lambda r: r["trial"])

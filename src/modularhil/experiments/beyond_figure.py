@@ -8,7 +8,12 @@ from typing import Any
 
 from modularhil.experiments.beyond import EXPERTS, LABELS, METHODS, OVERLAP, compare
 
-COLOURS = {"paper": "#9e3d3d", "evidence": "#2b7bba", "evidence-voi": "#4f9d4f"}
+COLOURS = {
+    "paper": "#9e3d3d",
+    "evidence": "#2b7bba",
+    "evidence-voi": "#4f9d4f",
+    "hybrid": "#c88a2e",
+}
 STYLES = {1.0: "-", 0.8: "--", 0.6: ":"}
 
 
@@ -119,7 +124,8 @@ def beyond_section(rows: Sequence[dict[str, Any]], trials: int) -> str:
             )
             + ")"
         )
-        + f"; for ValueOfInformation: {len(worse_voi)}.",
+        + f"; for ValueOfInformation: {len(worse_voi)}; for HybridQuery (no evidence): "
+        + f"{sum(bool(t.get('hybrid_worse')) for t in table)}.",
         "",
         "A lower bound for any method with this evidence: every faulty module must be "
         "answered once (nothing else changes its output), so Query Cost >= E[#faulty] x Q "

@@ -5,7 +5,13 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 from modularhil.querying import ALGORITHMS, QueryingAlgorithm, make_algorithm
-from modularhil.selectors import SELECTORS, GraphQuery, ModuleSelector, make_selector
+from modularhil.selectors import (
+    BEYOND_SELECTORS,
+    SELECTORS,
+    GraphQuery,
+    ModuleSelector,
+    make_selector,
+)
 
 SELECTOR_LABELS = {
     "never": "NeverQuery",
@@ -15,6 +21,8 @@ SELECTOR_LABELS = {
     "mip": "MIP",
     "binary-tree": "BinaryTreeQuery",
     "graph": "GraphQuery",
+    "voi": "ValueOfInformation",
+    "hybrid": "HybridQuery",
 }
 ALGORITHM_LABELS = {
     "execute-first": "Execute-First",
@@ -34,12 +42,16 @@ class Method:
     tau: float = 0.5
     lam: float = 1.0
     eps: float = 1.0
+    evidence: bool = False
+    """The evidence-aware option (beyond the paper): posterior confidences and the
+    known-failure guard (:mod:`modularhil.sim.evidence_episode`)."""
 
     def __post_init__(self) -> None:
-        if self.selector not in SELECTORS:
-            raise ValueError(
-                f"unknown selector {self.selector!r} (choose from {', '.join(SELECTORS)})"
-            )
+        if self.selector not in SELECTORS and self.selector not in BEYOND_SELECTORS:
+            names = ", ".join([*SELECTORS, *BEYOND_SELECTORS])
+            raise ValueError(f"unknown selector {self.selector!r} (choose from {names})")
+        if self.selector == "voi" and not self.evidence:
+            raise ValueError("the voi selector needs the evidence-aware option (evidence=True)")
         if self.algorithm not in ALGORITHMS:
             raise ValueError(
                 f"unknown algorithm {self.algorithm!r} (choose from {', '.join(ALGORITHMS)})"
@@ -51,7 +63,11 @@ class Method:
 
     @property
     def label(self) -> str:
-        return f"{SELECTOR_LABELS[self.selector]} + {ALGORITHM_LABELS[self.algorithm]}"
+        text = f"{SELECTOR_LABELS[self.selector]} + {ALGORITHM_LABELS[self.algorithm]}"
+        return text + (", evidence-aware" if self.evidence else "")
 
     def to_dict(self) -> dict[str, object]:
-        return asdict(self)
+        d = asdict(self)
+        if not self.evidence:
+            del d["evidence"]  # the paper's methods keep their cell keys
+        return d

@@ -28,9 +28,20 @@ CANDIDATE_ALGORITHMS = ("execute-first", "query-then-execute", "quc", "quc-wa", 
 CONFIDENCE_STEPS = ((1.0, 0.1), (0.9, 0.2), (0.8, 0.3), (0.7, 0.4), (0.6, 0.5))
 
 
-def candidates() -> list[Method]:
-    """Every selector/algorithm pair (MIP left out: it returns BruteForce's choice, slower)."""
-    return [Method(s, a) for s in CANDIDATE_SELECTORS for a in CANDIDATE_ALGORITHMS]
+BEYOND_CANDIDATES = (
+    Method("graph", "quc-wa", evidence=True),
+    Method("voi", "quc-wa", evidence=True),
+    Method("hybrid", "quc-wa"),
+    Method("hybrid", "quc-wa", evidence=True),
+)
+"""Beyond the paper: the evidence-aware option and the two new selectors."""
+
+
+def candidates(beyond: bool = False) -> list[Method]:
+    """Every selector/algorithm pair (MIP left out: it returns BruteForce's choice,
+    slower), and with ``beyond`` the evidence-aware methods too."""
+    paper = [Method(s, a) for s in CANDIDATE_SELECTORS for a in CANDIDATE_ALGORITHMS]
+    return paper + (list(BEYOND_CANDIDATES) if beyond else [])
 
 
 def world_from_graph(graph: ModuleGraph) -> WorldSetting:
@@ -136,11 +147,12 @@ def recommend(
     trials: int = 100,
     seed: int = 0,
     methods: list[Method] | None = None,
+    beyond: bool = False,
 ) -> Recommendation:
     for m in order:
         if m not in RANKABLE:
             raise ValueError(f"unknown metric {m!r} (choose from {', '.join(RANKABLE)})")
-    methods = methods or candidates()
+    methods = methods or candidates(beyond)
     table = score(world, methods, trials, seed)
     steps: list[str] = []
     pool = table

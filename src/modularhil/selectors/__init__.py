@@ -9,6 +9,7 @@ from modularhil.selectors.binary_tree import BinaryTreeQuery
 from modularhil.selectors.brute_force import BruteForce
 from modularhil.selectors.confidence import ConfidenceQuery
 from modularhil.selectors.graph_query import GraphQuery
+from modularhil.selectors.hybrid import HybridQuery
 from modularhil.selectors.mip import MIP
 from modularhil.selectors.never import NeverQuery
 from modularhil.selectors.topo import TopoQuery
@@ -28,22 +29,25 @@ SELECTORS: dict[str, type[ModuleSelector]] = {
 }
 """Selector classes by their command-line name (the paper's seven)."""
 
-EVIDENCE_SELECTORS: dict[str, type[ModuleSelector]] = {ValueOfInformation.name: ValueOfInformation}
-"""Selectors that need the evidence-aware option's posterior view (beyond the paper)."""
+BEYOND_SELECTORS: dict[str, type[ModuleSelector]] = {
+    ValueOfInformation.name: ValueOfInformation,
+    HybridQuery.name: HybridQuery,
+}
+"""Selectors beyond the paper (``voi`` needs the evidence-aware option's posterior view)."""
 
 
 def make_selector(name: str, **params: Any) -> ModuleSelector:
     """Build a selector by name (``never``, ``topo``, ``confidence``, ``brute-force``,
     ``mip``, ``binary-tree``, ``graph``); ``params`` go to its constructor."""
-    cls = SELECTORS.get(name) or EVIDENCE_SELECTORS.get(name)
+    cls = SELECTORS.get(name) or BEYOND_SELECTORS.get(name)
     if cls is None:
-        names = ", ".join([*SELECTORS, *EVIDENCE_SELECTORS])
+        names = ", ".join([*SELECTORS, *BEYOND_SELECTORS])
         raise ValueError(f"unknown selector {name!r} (choose from {names})")
     return cls(**params)
 
 
 __all__ = [
-    "EVIDENCE_SELECTORS",
+    "BEYOND_SELECTORS",
     "MIP",
     "SELECTORS",
     "TIE_TOL",
@@ -51,6 +55,7 @@ __all__ = [
     "BruteForce",
     "ConfidenceQuery",
     "GraphQuery",
+    "HybridQuery",
     "ModuleSelector",
     "NeverQuery",
     "TopoQuery",

@@ -22,6 +22,22 @@ from modularhil.selectors.base import TIE_TOL, FloatArray, ModuleSelector, earli
 from modularhil.view import SelectionView
 
 
+def first_query(
+    auto: FloatArray, query: FloatArray, view: SelectionView, forced: bool
+) -> int | None:
+    """The first query edge on the layered graph's shortest path, given each layer's
+    autonomous and query edge costs (one query forced unless ``forced`` is False)."""
+    cheaper = query < auto - TIE_TOL
+    if not forced:
+        idx = np.flatnonzero(cheaper)
+        return int(idx[0]) if idx.size else None
+    first = earliest_min(np.maximum(query - auto, 0.0), view.candidates)
+    if first is None:
+        return None
+    earlier = np.flatnonzero(cheaper[:first])
+    return int(earlier[0]) if earlier.size else first
+
+
 class GraphQuery(ModuleSelector):
     """The first query on the shortest path of the layered success/failure graph."""
 
@@ -34,17 +50,7 @@ class GraphQuery(ModuleSelector):
         self.forced = bool(forced)
 
     def select(self, view: SelectionView) -> int | None:
-        auto = 1.0 - view.confidence
-        query = self.eps * view.cost
-        cheaper = query < auto - TIE_TOL
-        if not self.forced:
-            idx = np.flatnonzero(cheaper)
-            return int(idx[0]) if idx.size else None
-        forced = earliest_min(np.maximum(query - auto, 0.0), view.candidates)
-        if forced is None:
-            return None
-        earlier = np.flatnonzero(cheaper[:forced])
-        return int(earlier[0]) if earlier.size else forced
+        return first_query(1.0 - view.confidence, self.eps * view.cost, view, self.forced)
 
     def objective(self, view: SelectionView) -> FloatArray:
         """Shortest-path cost of each forced copy (``forced=False``: per-layer savings)."""

@@ -20,7 +20,9 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from modularhil.belief import Answered, ExactBelief, Executed, SampledBelief, posterior_view
+from modularhil.driver import Outcome, drive
 from modularhil.querying import QueryingAlgorithm, RoundState
+from modularhil.selectors.base import ModuleSelector
 from modularhil.sim.engine import HistoryWorkload, LogicEpisode, LogicTrial
 from modularhil.view import SelectionView
 
@@ -94,3 +96,11 @@ class KnownFailureGuard(QueryingAlgorithm):
 
     def stop_after_query(self, state: RoundState, view: SelectionView) -> bool:
         return self.inner.stop_after_query(state, view) and self.success() > self.floor
+
+
+def play_evidence(
+    trial: LogicTrial, selector: ModuleSelector, algorithm: QueryingAlgorithm, horizon: int
+) -> Outcome:
+    """One evidence-aware episode: posterior view plus the known-failure guard."""
+    ep = EvidenceEpisode(trial)
+    return drive(ep, selector, KnownFailureGuard(algorithm, ep.success_now), horizon)
