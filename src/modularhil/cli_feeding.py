@@ -95,6 +95,14 @@ def study(
     feedback: Annotated[
         bool, typer.Option(help="M1 and M3 reuse corrections from the feedback store.")
     ] = True,
+    evidence: Annotated[
+        bool,
+        typer.Option(
+            "--evidence",
+            help="Beyond the paper: posterior confidences from corrections and outcomes, "
+            "and never repeat an attempt the evidence says must fail.",
+        ),
+    ] = False,
     out_dir: Annotated[
         Path | None,
         typer.Option("--out", help="Write summary.json, bites.csv, charts and sessions.sqlite."),
@@ -118,6 +126,7 @@ def study(
             seed=seed,
             heterogeneity=heterogeneity,
             feedback=feedback,
+            evidence=evidence,
         )
     except ValueError as e:
         raise fail(str(e)) from None

@@ -15,6 +15,7 @@ between calls; :class:`RoundState` tells them where the episode is.
 from __future__ import annotations
 
 from abc import ABC
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -113,6 +114,32 @@ class QueryForAll(QueryingAlgorithm):
     """Query until the selector returns no module, then execute (the Always baseline)."""
 
     name = "query-for-all"
+
+
+class KnownFailureGuard(QueryingAlgorithm):
+    """Wraps a querying algorithm: never execute when a belief says the execution
+    cannot succeed (P(success | evidence) <= ``floor``, e.g. repeating a failed
+    execution with the same answers); ask the selector's candidate instead.
+
+    This is what unsticks the paper's rules when every remaining gain c_expert - c_i
+    is below its cost: the failure itself says that some module is faulty (the
+    evidence-aware option, beyond the paper).
+    """
+
+    name = "known-failure-guard"
+
+    def __init__(
+        self, inner: QueryingAlgorithm, success: Callable[[], float], floor: float = 1e-9
+    ) -> None:
+        self.inner = inner
+        self.success = success
+        self.floor = float(floor)
+
+    def ask(self, state: RoundState, view: SelectionView, candidate: int) -> bool:
+        return self.inner.ask(state, view, candidate) or self.success() <= self.floor
+
+    def stop_after_query(self, state: RoundState, view: SelectionView) -> bool:
+        return self.inner.stop_after_query(state, view) and self.success() > self.floor
 
 
 ALGORITHMS: dict[str, type[QueryingAlgorithm]] = {

@@ -90,7 +90,8 @@ class RecoveryLoop:
 
     ``horizon`` defaults to T = 2N with N counting the state (as in the paper's
     synthetic study). ``max_executions`` optionally caps attempts (the feeding
-    protocol allows 3 per item).
+    protocol allows 3 per item). ``view_transform`` may replace the selectors' view
+    each step (e.g. with posterior confidences: the evidence-aware option).
     """
 
     def __init__(
@@ -102,6 +103,7 @@ class RecoveryLoop:
         horizon: int | None = None,
         max_executions: int | None = None,
         on_event: Callable[[Event], None] | None = None,
+        view_transform: Callable[[SelectionView], SelectionView] | None = None,
     ) -> None:
         missing = [n for n in graph.order if n not in policies]
         if missing:
@@ -124,6 +126,7 @@ class RecoveryLoop:
         self.horizon = int(horizon)
         self.max_executions = max_executions
         self.on_event = on_event
+        self.view_transform = view_transform
 
     def run(self, state: Any, human: Human, executor: Executor, **meta: Any) -> EpisodeRecord:
         """Play one episode from ``state``; ``meta`` is stored in the start event."""
@@ -193,7 +196,7 @@ class _Episode:
         )
 
     def view(self) -> SelectionView:
-        return SelectionView(
+        view = SelectionView(
             names=self.g.order,
             confidence=self.conf.copy(),
             cost=self.g.costs(self.t, self.history),
@@ -202,6 +205,8 @@ class _Episode:
             expert_confidence=self.expert,
             t=self.t,
         )
+        transform = self.loop.view_transform
+        return view if transform is None else transform(view)
 
     # -- the loop --------------------------------------------------------------
     def play(self, meta: dict[str, Any]) -> EpisodeRecord:

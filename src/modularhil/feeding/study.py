@@ -31,13 +31,14 @@ from modularhil.events import Event
 from modularhil.feedback import FeedbackStore
 from modularhil.feeding.confidence import ModuleConfidences
 from modularhil.feeding.embedding import CachedEmbedder, FoodEmbedder
+from modularhil.feeding.evidence import ChainEvidence
 from modularhil.feeding.execution import PlateExecutor
 from modularhil.feeding.foods import PLATES
 from modularhil.feeding.participant import ParticipantProfile, SimulatedParticipant, sample_profiles
 from modularhil.feeding.pipeline import Backends, BiteAcquisition, CachedBackends
 from modularhil.feeding.plate import Plate, generate_plate
 from modularhil.feeding.sessionlog import SessionLog
-from modularhil.querying import QueryingAlgorithm, make_algorithm
+from modularhil.querying import KnownFailureGuard, QueryingAlgorithm, make_algorithm
 from modularhil.recovery import Human, Query, RecoveryLoop
 from modularhil.selectors import GraphQuery, ModuleSelector, make_selector
 
@@ -77,6 +78,8 @@ class StudyConfig:
     attempts_per_bite: int = 3
     feedback: bool = True
     items_per_food: tuple[int, int] = (2, 4)
+    evidence: bool = False
+    """The evidence-aware option (beyond the paper) for every method that queries."""
 
     def __post_init__(self) -> None:
         if not self.plates:
@@ -155,6 +158,11 @@ class _LearningHuman:
         return ans
 
 
+def _notify(listeners: Sequence[Callable[[Event], None]], event: Event) -> None:
+    for listen in listeners:
+        listen(event)
+
+
 def play_plate(
     pipeline: BiteAcquisition,
     plate: Plate,
@@ -169,9 +177,11 @@ def play_plate(
     session: str = "",
     on_event: Callable[[int, Event], None] | None = None,
     images: Path | None = None,
+    evidence: bool = False,
 ) -> list[dict[str, Any]]:
     """Acquire ``bites`` items from ``plate``, one recovery episode each (an acquired
-    item leaves the plate). ``rng_for(bite, stream)`` seeds the world's noise."""
+    item leaves the plate). ``rng_for(bite, stream)`` seeds the world's noise.
+    ``evidence``: the evidence-aware option (:mod:`modularhil.feeding.evidence`)."""
     graph = pipeline.graph(cost_scale)
     out = []
     for b in range(bites):
@@ -181,13 +191,22 @@ def play_plate(
             plate, rng_for(b, 1), images=images, prefix=f"{session or 'bite'}-bite{b + 1}"
         )
         human = _LearningHuman(human_for(plate, b), pipeline, plate.image, session)
+        listeners: list[Callable[[Event], None]] = []
+        if on_event is not None:
+            listeners.append(partial(on_event, b))
+        alg, transform = algorithm, None
+        if evidence:
+            belief = ChainEvidence()
+            listeners.append(belief)
+            alg, transform = KnownFailureGuard(algorithm, belief.success_now), belief.view
         loop = RecoveryLoop(
             graph,
             pipeline.policies(plate.image, rng_for(b, 3)),
             selector,
-            algorithm,
+            alg,
             max_executions=attempts,
-            on_event=None if on_event is None else partial(on_event, b),
+            on_event=partial(_notify, listeners) if listeners else None,
+            view_transform=transform,
         )
         record = loop.run(plate.image, human, executor, bite=b + 1, plate=plate.name)
         last = executor.results[-1] if executor.results else None
@@ -324,6 +343,7 @@ class _Session:
             rng_for=self.rng_for,
             session=self.id,
             on_event=on_event,
+            evidence=cfg.evidence and self.method != "never",
         )
         rows = []
         for b in bites:

@@ -17,14 +17,14 @@ With the option off, nothing here runs and the paper's behaviour is unchanged.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 from modularhil.belief import Answered, ExactBelief, Executed, SampledBelief, posterior_view
 from modularhil.driver import Outcome, drive
-from modularhil.querying import QueryingAlgorithm, RoundState
+from modularhil.querying import KnownFailureGuard, QueryingAlgorithm
 from modularhil.selectors.base import ModuleSelector
 from modularhil.sim.engine import HistoryWorkload, LogicEpisode, LogicTrial
 from modularhil.view import SelectionView
+
+__all__ = ["EvidenceEpisode", "KnownFailureGuard", "play_evidence"]
 
 EXACT_UP_TO = 14
 """Enumerate fault vectors while at most this many modules are uncertain."""
@@ -71,31 +71,6 @@ class EvidenceEpisode(LogicEpisode):
         ok = super().execute(compute_s)
         self.belief.update(Executed(ok, self._cache()))
         return ok
-
-
-class KnownFailureGuard(QueryingAlgorithm):
-    """Wraps a querying algorithm: never execute when the belief says the execution
-    cannot succeed (P(success | evidence) <= ``floor``, e.g. repeating a failed
-    execution with the same answers); ask the selector's candidate instead.
-
-    This is what unsticks the paper's rules when every remaining gain c_expert - c_i
-    is below its cost: the failure itself says that some module is faulty.
-    """
-
-    name = "known-failure-guard"
-
-    def __init__(
-        self, inner: QueryingAlgorithm, success: Callable[[], float], floor: float = 1e-9
-    ) -> None:
-        self.inner = inner
-        self.success = success
-        self.floor = float(floor)
-
-    def ask(self, state: RoundState, view: SelectionView, candidate: int) -> bool:
-        return self.inner.ask(state, view, candidate) or self.success() <= self.floor
-
-    def stop_after_query(self, state: RoundState, view: SelectionView) -> bool:
-        return self.inner.stop_after_query(state, view) and self.success() > self.floor
 
 
 def play_evidence(
