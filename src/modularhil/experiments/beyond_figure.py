@@ -136,6 +136,16 @@ def beyond_section(rows: Sequence[dict[str, Any]], trials: int) -> str:
         "(a downstream answer certifying its ancestors) do not pay at fault rates of 0.3-0.6 "
         "(individual testing is optimal for rates above 0.38).",
         "",
+        "What the expert's answers reveal under the gate semantics: an answer is the "
+        "module's correct output for its inputs at that moment, so in an AND chain an answer "
+        "True (with c_expert = 1) means every module upstream is correct, and an answer False "
+        "means some module upstream is wrong; whether it differed from the module's own "
+        "output says whether the module itself was faulty (when its inputs were right). An "
+        "answer given over a faulty upstream module is wrong for the task and must be asked "
+        "again once that module is fixed: the answer cache's invalidation does this as soon "
+        "as the upstream module is answered, and until then the posterior view counts the "
+        "answer as wrong, so the selectors turn to the module above it.",
+        "",
         "![beyond](beyond.png)",
         "",
     ]
