@@ -31,55 +31,18 @@ ROOT = Path(__file__).resolve().parents[1]
 # Keep this folder off the path: it holds selectors.py, which would shadow the standard
 # library's ``selectors`` module.
 sys.path[0] = str(ROOT / "src")
+sys.path.insert(1, str(ROOT / "tests"))  # the shared evidence player
 
 import numpy as np  # noqa: E402
+from evidence_players import play  # noqa: E402
 
 from modularhil.belief import Answered, ExactBelief, Executed, SampledBelief  # noqa: E402
 from modularhil.graph import ModuleGraph  # noqa: E402
-from modularhil.sim.generator import Trial, WorldSetting, sample_trial  # noqa: E402
+from modularhil.sim.generator import WorldSetting, sample_trial  # noqa: E402
 
 SIZES = (10, 14, 25, 50, 100)
 EXACT_MAX_N = 14
 TARGET_MS, TARGET_N = 1.0, 100
-
-
-def play(
-    trial: Trial, rng: np.random.Generator, steps: int, policy: str
-) -> list[Answered | Executed]:
-    """Evidence from playing the synthetic world (DESIGN.md §3 semantics).
-
-    ``random``: a query (of a uniform module) with probability 0.6, else an execution;
-    ``deep``: the same, queries biased to late modules (answers about whole cones);
-    ``topo``: TopoQuery + Query-then-Execute (the next module in topological order whose
-    answer is not in effect, then an execution), which pins one module per answer.
-    """
-    g = trial.graph
-    n = len(g.order)
-    ce = g.expert_confidences
-    noise = trial.noise()
-    cache: dict[int, bool] = {}
-    items: list[Answered | Executed] = []
-    for _ in range(steps):
-        outs = list(
-            g.evaluate_gates(trial.correct, {g.order[k]: v for k, v in cache.items()}).values()
-        )
-        if policy == "topo":
-            ask = len(items) % 2 == 0 and len(cache) < n
-            m = next((i for i in range(n) if i not in cache), 0)
-        else:
-            ask = rng.random() < 0.6
-            m = n - min(n, int(rng.geometric(0.3))) if policy == "deep" else int(rng.integers(n))
-        if ask:
-            expected = g.gate_value(m, outs)
-            value = expected if noise.random() < ce[m] else not expected
-            own = bool(trial.correct[m]) and expected
-            items.append(Answered(m, value, own != value, dict(cache)))
-            below = set(g.descendant_indices(m))
-            cache = {k: v for k, v in cache.items() if k not in below}
-            cache[m] = value
-        else:
-            items.append(Executed(outs[-1], dict(cache)))
-    return items
 
 
 class LoopBelief:
@@ -184,7 +147,7 @@ def main() -> None:
     ap.add_argument("--particles", type=int, default=2048)
     ap.add_argument("--sample", type=int, default=6, help="updates timed with the loop reference")
     ap.add_argument("--sizes", default=",".join(map(str, SIZES)))
-    ap.add_argument("--policies", default="random,topo")
+    ap.add_argument("--policies", default="random,topo", help="comma-separated: random, deep, topo")
     ap.add_argument("--structure", default="all-and", help="all-and, all-or, and-then-or, ...")
     args = ap.parse_args()
     sizes = [int(s) for s in args.sizes.split(",")]
@@ -219,8 +182,8 @@ def main() -> None:
             trial = sample_trial(setting, 0, k)
             g = trial.graph
             edges = max(edges, sum(len(g.parent_indices(i)) for i in range(len(g.order))))
-            pol = "deep" if policy == "random" and k % 4 >= 2 else policy
-            items = play(trial, rng, 2 * n_total, pol)
+            deep = policy == "deep" or (policy == "random" and k % 4 >= 2)
+            items = play(trial, rng, 2 * n_total, deep=deep, depth=0.3, topo=policy == "topo")
             sb = SampledBelief(g, particles=args.particles, seed=k)
             for it in items:
                 before = sb.resamples
@@ -261,7 +224,7 @@ def main() -> None:
     print("the 3 uncertain modules are enumerated, 8 vectors at any N), 'topo' evidence:")
     for n_total in sizes:
         trial = sample_trial(WorldSetting(modules=n_total), 0, 0)
-        items = play(trial, np.random.default_rng(0), 2 * n_total, "topo")
+        items = play(trial, np.random.default_rng(0), 2 * n_total, topo=True)
         ts = timed(ExactBelief(trial.graph).update, items)
         print(f"  N = {n_total:>3}: median {statistics.median(ts):.3f} ms, p90 {p90(ts):.3f} ms")
     print()

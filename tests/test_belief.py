@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from evidence_players import play, play_topo
 
 import modularhil.belief as pkg
 from modularhil.belief import (
@@ -33,64 +34,6 @@ from modularhil.graph import STATE, Gate, Module, ModuleGraph, chain
 from modularhil.sim.engine import LogicEpisode
 from modularhil.sim.generator import STRUCTURES, Trial, WorldSetting, sample_trial
 from modularhil.view import SelectionView
-
-# ---- the synthetic world, played with the DESIGN.md §3 semantics ----------------------
-
-
-def play(
-    trial: Trial, rng: np.random.Generator, steps: int, p_query: float = 0.6, deep: bool = False
-) -> list[Answered | Executed]:
-    """Evidence from playing ``trial``: random queries (``deep``: biased to late modules,
-    whose answers constrain whole upstream cones) and executions. The expert's noise
-    comes from the trial's own stream, one draw per query, as in the engine."""
-    g = trial.graph
-    n = len(g.order)
-    correct = trial.correct.tolist()
-    ce = g.expert_confidences
-    noise = trial.noise()
-    cache: dict[int, bool] = {}
-    items: list[Answered | Executed] = []
-    for _ in range(steps):
-        answers = {g.order[k]: v for k, v in cache.items()}
-        outs = list(g.evaluate_gates(trial.correct, answers).values())
-        if rng.random() < p_query:
-            m = n - min(n, int(rng.geometric(0.4))) if deep else int(rng.integers(n))
-            expected = g.gate_value(m, outs)
-            value = expected if noise.random() < ce[m] else not expected
-            own = bool(correct[m]) and expected
-            items.append(Answered(m, value, own != value, dict(cache)))
-            below = set(g.descendant_indices(m))
-            cache = {k: v for k, v in cache.items() if k not in below}
-            cache[m] = value
-        else:
-            items.append(Executed(outs[-1], dict(cache)))
-    return items
-
-
-def play_topo(trial: Trial, steps: int) -> list[Answered | Executed]:
-    """TopoQuery + Query-then-Execute: ask the first module without an answer, execute."""
-    g = trial.graph
-    n = len(g.order)
-    noise = trial.noise()
-    ce = g.expert_confidences
-    cache: dict[int, bool] = {}
-    items: list[Answered | Executed] = []
-    for t in range(steps):
-        outs = list(
-            g.evaluate_gates(trial.correct, {g.order[k]: v for k, v in cache.items()}).values()
-        )
-        if t % 2 == 0 and len(cache) < n:
-            m = next(i for i in range(n) if i not in cache)
-            expected = g.gate_value(m, outs)
-            value = expected if noise.random() < ce[m] else not expected
-            own = bool(trial.correct[m]) and expected
-            items.append(Answered(m, value, own != value, dict(cache)))
-            below = set(g.descendant_indices(m))
-            cache = {k: v for k, v in cache.items() if k not in below}
-            cache[m] = value
-        else:
-            items.append(Executed(outs[-1], dict(cache)))
-    return items
 
 
 class BruteForce:
