@@ -10,13 +10,11 @@ histogram plus the label's text features.
 
 from __future__ import annotations
 
-import hashlib
-from collections.abc import Callable
-
 import numpy as np
 import numpy.typing as npt
 
 from modularhil.feedback.embedders import Embedder, HistogramEmbedder
+from modularhil.feeding.memo import Memo, content_key
 
 F32 = npt.NDArray[np.float32]
 
@@ -51,34 +49,20 @@ class FoodEmbedder(Embedder):
         return out
 
 
-def content_key(array: npt.NDArray[np.generic], *extra: object) -> str:
-    """A digest of an array's bytes, shape and ``extra`` (memo keys for model calls)."""
-    h = hashlib.blake2b(np.ascontiguousarray(array).tobytes(), digest_size=16)
-    h.update(repr((array.shape, str(array.dtype), extra)).encode())
-    return h.hexdigest()
-
-
 class CachedEmbedder(Embedder):
     """Memoises another embedder by input content (a plate image is looked up and
     then stored under the same key; the study replays plates across methods)."""
 
     def __init__(self, inner: Embedder, max_entries: int = 2048) -> None:
         self.inner = inner
-        self.max_entries = max_entries
-        self._memo: dict[str, F32] = {}
-
-    def _get(self, key: str, compute: Callable[[], F32]) -> F32:
-        hit = self._memo.get(key)
-        if hit is None:
-            if len(self._memo) >= self.max_entries:
-                self._memo.pop(next(iter(self._memo)))
-            hit = self._memo[key] = compute()
-        return hit
+        self._memo: Memo[F32] = Memo(max_entries)
 
     def embed_image(self, image: npt.ArrayLike) -> F32:
         a = np.asarray(image)
-        return self._get(content_key(a, "image"), lambda: self.inner.embed_image(a))
+        return self._memo.get(content_key(a, "image"), lambda: self.inner.embed_image(a))
 
     def embed_image_text(self, image: npt.ArrayLike, text: str) -> F32:
         a = np.asarray(image)
-        return self._get(content_key(a, "text", text), lambda: self.inner.embed_image_text(a, text))
+        return self._memo.get(
+            content_key(a, "text", text), lambda: self.inner.embed_image_text(a, text)
+        )

@@ -66,7 +66,6 @@ class ChainEvidence:
         self.log_w: np.ndarray | None = None  # set by the first forward pass
         self.fixed: dict[int, bool] = {}  # module -> known faulty (answers)
         self.answered: set[int] = set()
-        self.outputs: dict[str, Any] = {}
         self.confidences: dict[str, float] = {}
 
     # -- evidence, from the loop's events ----------------------------------------------
@@ -74,7 +73,6 @@ class ChainEvidence:
         if isinstance(event, ForwardPass):
             # Modules that re-ran hold new outputs: their prior is their new confidence,
             # and earlier outcomes were about another configuration, so they are dropped.
-            self.outputs.update(event.outputs)
             self.confidences.update(event.confidences)
             for name in event.recomputed:
                 i = MODULES.index(name)

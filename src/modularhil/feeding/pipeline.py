@@ -57,8 +57,9 @@ from modularhil.feeding.backends.base import (
     percentages,
 )
 from modularhil.feeding.confidence import MODULES, ModuleConfidences, variance_score
-from modularhil.feeding.embedding import CachedEmbedder, FoodEmbedder, content_key
+from modularhil.feeding.embedding import CachedEmbedder, FoodEmbedder
 from modularhil.feeding.foods import FOODS, PLATES, SKILLS
+from modularhil.feeding.memo import Memo, content_key
 from modularhil.graph import ModuleGraph, chain
 from modularhil.recovery import ModuleOutput, ModulePolicy, Query
 from modularhil.workload import WorkloadModel, bind, bite_acquisition_workload
@@ -90,32 +91,22 @@ class CachedBackends:
 
     def __init__(self, backends: Backends, max_entries: int = 4096) -> None:
         self.backends = backends
-        self.max_entries = max_entries
-        self._cache: dict[str, Any] = {}
-
-    def _get(self, key: str, compute: Any) -> Any:
-        if self.max_entries == 0:
-            return compute()
-        if key not in self._cache:
-            if len(self._cache) >= self.max_entries:
-                self._cache.pop(next(iter(self._cache)))
-            self._cache[key] = compute()
-        return self._cache[key]
+        self._memo: Memo[Any] = Memo(max_entries)
 
     def identify(self, image: U8) -> list[Ranked]:
-        result: list[Ranked] = self._get(
+        result: list[Ranked] = self._memo.get(
             content_key(image, "m1"), lambda: self.backends.food_type.identify(image)
         )
         return result
 
     def detect(self, image: U8, label: str) -> list[Detection]:
-        result: list[Detection] = self._get(
+        result: list[Detection] = self._memo.get(
             content_key(image, "m2", label), lambda: self.backends.boxes.detect(image, label)
         )
         return result
 
     def choose(self, label: str, crop: U8) -> list[Ranked]:
-        result: list[Ranked] = self._get(
+        result: list[Ranked] = self._memo.get(
             content_key(crop, "m3", label), lambda: self.backends.skills.choose(label, crop)
         )
         return result
@@ -123,7 +114,7 @@ class CachedBackends:
     def predict(
         self, skill: str, crop: U8, box: tuple[float, float, float, float], size: tuple[int, int]
     ) -> ParamsPrediction:
-        result: ParamsPrediction = self._get(
+        result: ParamsPrediction = self._memo.get(
             content_key(crop, "m4", skill, box, size),
             lambda: self.backends.params.predict(skill, crop, box, size),
         )

@@ -249,6 +249,7 @@ def run_study(
     # one memo for the whole study: every method sees the same plates
     cached = CachedBackends(backends)
     shared = Backends(cached, cached, cached, cached)
+    done = 0
     embedder = CachedEmbedder(FoodEmbedder())
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(workdir) if workdir is not None else Path(tmp)
@@ -273,11 +274,9 @@ def run_study(
                     for plate_name in counterbalanced(config.plates, k):
                         session = _Session(config, study_id, k, profile, block, method, plate_name)
                         result.rows += session.run(pipeline, log)
+                        done += 1
                         if progress is not None:
-                            progress(
-                                len({(r.participant, r.method, r.plate) for r in result.rows}),
-                                total,
-                            )
+                            progress(done, total)
                 finally:
                     if store is not None:
                         store.close()

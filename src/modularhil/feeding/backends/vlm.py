@@ -24,7 +24,7 @@ import math
 import os
 import string
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -80,16 +80,24 @@ def png_data_url(image: U8) -> str:
 class _ChatLogprobsClient:
     """One question + image to a chat-completions server; the first token's ranking."""
 
+    default_candidates: ClassVar[tuple[str, ...]] = ()
+    default_top_logprobs: ClassVar[int] = 5
+    default_max_tokens: ClassVar[int] = 8
+
     def __init__(
         self,
         base_url: str,
         model: str,
-        api_key: str | None,
-        candidates: Sequence[str],
-        timeout_s: float,
-        top_logprobs: int,
-        max_tokens: int,
+        api_key: str | None = None,
+        candidates: Sequence[str] | None = None,
+        timeout_s: float = 60.0,
+        top_logprobs: int | None = None,
+        max_tokens: int | None = None,
     ) -> None:
+        if candidates is None:
+            candidates = self.default_candidates
+        top_logprobs = self.default_top_logprobs if top_logprobs is None else top_logprobs
+        max_tokens = self.default_max_tokens if max_tokens is None else max_tokens
         if not 1 <= top_logprobs <= 20:
             raise ValueError(f"top_logprobs must be in 1..20, got {top_logprobs}")
         if not candidates:
@@ -172,25 +180,9 @@ class _ChatLogprobsClient:
 class VLMFoodTypeBackend(_ChatLogprobsClient):
     """M1: which food on the plate to pick up next, ranked from the token logprobs."""
 
-    def __init__(
-        self,
-        base_url: str,
-        model: str,
-        api_key: str | None = None,
-        candidates: Sequence[str] | None = None,
-        timeout_s: float = 60.0,
-        top_logprobs: int = 5,
-        max_tokens: int = 8,
-    ) -> None:
-        super().__init__(
-            base_url,
-            model,
-            api_key,
-            list(FOODS) if candidates is None else candidates,
-            timeout_s,
-            top_logprobs,
-            max_tokens,
-        )
+    default_candidates = tuple(FOODS)
+    default_top_logprobs = 5
+    default_max_tokens = 8
 
     def question(self) -> str:
         return (
@@ -206,25 +198,9 @@ class VLMFoodTypeBackend(_ChatLogprobsClient):
 class VLMSkillBackend(_ChatLogprobsClient):
     """M3: which skill to acquire this food with, ranked from the token logprobs."""
 
-    def __init__(
-        self,
-        base_url: str,
-        model: str,
-        api_key: str | None = None,
-        candidates: Sequence[str] | None = None,
-        timeout_s: float = 60.0,
-        top_logprobs: int = 3,
-        max_tokens: int = 4,
-    ) -> None:
-        super().__init__(
-            base_url,
-            model,
-            api_key,
-            list(SKILLS) if candidates is None else candidates,
-            timeout_s,
-            top_logprobs,
-            max_tokens,
-        )
+    default_candidates = SKILLS
+    default_top_logprobs = 3
+    default_max_tokens = 4
 
     def question(self, label: str) -> str:
         return (
