@@ -17,8 +17,10 @@ from modularhil import (
     Module,
     ModuleGraph,
     ModuleOutput,
+    NoAnswer,
     QueryEvent,
     RecoveryLoop,
+    UnansweredQuery,
     chain,
     make_algorithm,
     make_selector,
@@ -306,3 +308,39 @@ def test_computation_time_is_measured():
     assert rec.computation_time_s > 0
     assert all(e.compute_time_s >= 0 for e in rec.of_type(ExecutionEvent))
     assert all(e.compute_time_s >= 0 for e in rec.of_type(QueryEvent))
+
+
+class _AbsentOnce:
+    """Gives no answer to the first question, then answers like the world."""
+
+    def __init__(self, world):
+        self.world, self.calls = world, 0
+
+    def answer(self, query):
+        self.calls += 1
+        if self.calls == 1:
+            raise NoAnswer("timeout", waited_s=30.0)
+        return self.world.answer(query)
+
+
+def test_unanswered_question_makes_the_robot_act_and_is_not_counted():
+    g = four_chain((1.0, 1.0, 0.1, 1.0))
+    world = LogicWorld(g, {**ALL_OK, "m3": False}, np.random.default_rng(0))
+    loop = RecoveryLoop(g, world.policies(), make_selector("graph"), make_algorithm("quc-wa"))
+    rec = loop.run(True, _AbsentOnce(world), world)
+    assert kinds(rec) == [
+        "EpisodeStart",
+        "UnansweredQuery",
+        "ExecutionEvent",  # acts on its own outputs and fails (m3 is wrong)
+        "QueryEvent",  # asks m3 again next round and gets the answer
+        "ExecutionEvent",
+        "EpisodeEnd",
+    ]
+    missed = rec.of_type(UnansweredQuery)[0]
+    assert missed.module == "m3" and missed.waited_s == 30.0 and missed.t == 0
+    assert rec.executions[0].t == 0  # the silence took no timestep
+    assert rec.success and len(rec.queries) == 1 and rec.total_timesteps == 3
+    assert rec.query_cost == pytest.approx(0.32)
+    assert rec.events[-1].queries == 1
+    again = EpisodeRecord.from_jsonl(io.StringIO("".join(json.dumps(e.to_dict()) + "\n" for e in rec)))
+    assert again.of_type(UnansweredQuery) == [missed]

@@ -18,6 +18,7 @@ from modularhil.events import (
     ForwardPass,
     JsonlEventWriter,
     QueryEvent,
+    UnansweredQuery,
 )
 from modularhil.graph import STATE, Gate, GraphError, Module, ModuleGraph, PastQuery, chain
 from modularhil.graphfile import graph_from_dict, graph_from_text, load_graph, save_graph
@@ -40,7 +41,15 @@ from modularhil.querying import (
     RoundState,
     make_algorithm,
 )
-from modularhil.recovery import Executor, Human, ModuleOutput, ModulePolicy, Query, RecoveryLoop
+from modularhil.recovery import (
+    Executor,
+    Human,
+    ModuleOutput,
+    ModulePolicy,
+    NoAnswer,
+    Query,
+    RecoveryLoop,
+)
 from modularhil.selectors import (
     MIP,
     SELECTORS,
@@ -81,6 +90,7 @@ __all__ = [
     "GraphError",
     "GraphQuery",
     "Human",
+    "NoAnswer",
     "JsonlEventWriter",
     "Module",
     "ModuleGraph",
@@ -92,6 +102,7 @@ __all__ = [
     "PastQuery",
     "Query",
     "QueryEvent",
+    "UnansweredQuery",
     "QueryForAll",
     "QueryThenExecute",
     "QueryUntilConfident",

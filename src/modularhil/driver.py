@@ -2,7 +2,8 @@
 
 Each round: ask the selector for a module; let the querying algorithm decide
 whether to ask about it; after an answer, let it decide whether to stop; then
-execute. The episode ends at a successful execution, at the horizon (each query and
+execute. A question the person leaves unanswered (a real interface's timeout) ends
+the round's querying: the robot acts on what it has. The episode ends at a successful execution, at the horizon (each query and
 each execution is one timestep) or after ``max_executions`` attempts.
 
 :func:`drive` runs this against any :class:`EpisodeWorld`: the real-robot loop
@@ -31,8 +32,9 @@ class EpisodeWorld(Protocol):
         """The selector's view now (current confidences, costs at ``t``, answered)."""
         ...
 
-    def query(self, module: int, cost: float, compute_s: float) -> None:
-        """Ask about ``module``, apply the answer, advance ``t`` by one."""
+    def query(self, module: int, cost: float, compute_s: float) -> bool | None:
+        """Ask about ``module``, apply the answer, advance ``t`` by one. Return False
+        when the person gave no answer (``t`` stays): the robot then acts."""
         ...
 
     def execute(self, compute_s: float) -> bool:
@@ -82,9 +84,11 @@ def drive(
             if not go or m is None:
                 break
             cost = float(v.cost[m])
-            world.query(m, cost, compute)
+            answered = world.query(m, cost, compute)
             compute_total += compute
             compute = 0.0
+            if answered is False:
+                break  # no answer in time: act on the current outputs
             queries += 1
             query_cost += cost
             round_queries += 1

@@ -95,6 +95,19 @@ class QueryEvent(Event):
 
 
 @dataclass(frozen=True, kw_only=True)
+class UnansweredQuery(Event):
+    """A question about ``module`` that got no answer in time (the person's interface
+    raised :class:`~modularhil.recovery.NoAnswer`): nothing was learned, no timestep
+    passed, and the robot acts on its own outputs. Not counted as a query."""
+
+    kind: ClassVar[str] = "unanswered"
+    module: str
+    cost: float
+    waited_s: float
+    reason: str
+
+
+@dataclass(frozen=True, kw_only=True)
 class ExecutionEvent(Event):
     kind: ClassVar[str] = "execution"
     action: Any
@@ -118,7 +131,14 @@ class EpisodeEnd(Event):
 
 
 EVENT_TYPES: dict[str, type[Event]] = {
-    cls.kind: cls for cls in (EpisodeStart, ForwardPass, QueryEvent, ExecutionEvent, EpisodeEnd)
+    cls.kind: cls for cls in (
+        EpisodeStart,
+        ForwardPass,
+        QueryEvent,
+        UnansweredQuery,
+        ExecutionEvent,
+        EpisodeEnd,
+    )
 }
 
 

@@ -39,6 +39,7 @@ from modularhil.events import (
     ExecutionEvent,
     ForwardPass,
     QueryEvent,
+    UnansweredQuery,
     jsonable,
 )
 from modularhil.graph import STATE, GraphError, ModuleGraph, PastQuery
@@ -71,9 +72,21 @@ class Query:
     confidence: float
 
 
+class NoAnswer(Exception):  # noqa: N818 - it is a situation, not a bug
+    """Raised by a :class:`Human` who gave no answer in time (an interface's timeout
+    with the policy "act autonomously"): the loop records an
+    :class:`~modularhil.events.UnansweredQuery`, learns nothing, and executes."""
+
+    def __init__(self, reason: str = "timeout", waited_s: float = 0.0) -> None:
+        super().__init__(reason)
+        self.reason = reason
+        self.waited_s = float(waited_s)
+
+
 @runtime_checkable
 class Human(Protocol):
-    """Answers a query with the module's corrected output for its current inputs."""
+    """Answers a query with the module's corrected output for its current inputs
+    (or raises :class:`NoAnswer` when none came in time)."""
 
     def answer(self, query: Query) -> Any: ...
 
@@ -259,7 +272,7 @@ class _Episode:
         self.t += 1
         return ok
 
-    def query(self, m: int, cost: float, compute_s: float) -> None:
+    def query(self, m: int, cost: float, compute_s: float) -> bool:
         name = self.g.order[m]
         query = Query(
             module=name,
@@ -270,7 +283,20 @@ class _Episode:
             confidence=float(self.conf[m]),
         )
         tic = time.perf_counter()
-        answer = jsonable(self.human.answer(query))
+        try:
+            answer = jsonable(self.human.answer(query))
+        except NoAnswer as e:
+            self.emit(
+                UnansweredQuery(
+                    t=self.t,
+                    at=time.time(),
+                    module=name,
+                    cost=cost,
+                    waited_s=e.waited_s or time.perf_counter() - tic,
+                    reason=e.reason,
+                )
+            )
+            return False
         response = time.perf_counter() - tic
         invalidated = self.cache.record(name, answer, self.t)
         self.emit(
@@ -290,3 +316,4 @@ class _Episode:
         self.history.append(PastQuery(name, self.t, cost))
         self.t += 1
         self.run_modules([m, *self.g.descendant_indices(m)])
+        return True
