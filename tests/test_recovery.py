@@ -342,5 +342,7 @@ def test_unanswered_question_makes_the_robot_act_and_is_not_counted():
     assert rec.success and len(rec.queries) == 1 and rec.total_timesteps == 3
     assert rec.query_cost == pytest.approx(0.32)
     assert rec.events[-1].queries == 1
-    again = EpisodeRecord.from_jsonl(io.StringIO("".join(json.dumps(e.to_dict()) + "\n" for e in rec)))
+    again = EpisodeRecord.from_jsonl(
+        io.StringIO("".join(json.dumps(e.to_dict()) + "\n" for e in rec))
+    )
     assert again.of_type(UnansweredQuery) == [missed]

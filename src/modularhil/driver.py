@@ -3,8 +3,9 @@
 Each round: ask the selector for a module; let the querying algorithm decide
 whether to ask about it; after an answer, let it decide whether to stop; then
 execute. A question the person leaves unanswered (a real interface's timeout) ends
-the round's querying: the robot acts on what it has. The episode ends at a successful execution, at the horizon (each query and
-each execution is one timestep) or after ``max_executions`` attempts.
+the round's querying: the robot acts on what it has. The episode ends at a
+successful execution, at the horizon (each query and each execution is one
+timestep) or after ``max_executions`` attempts.
 
 :func:`drive` runs this against any :class:`EpisodeWorld`: the real-robot loop
 (:class:`~modularhil.recovery.RecoveryLoop`) and the fast synthetic engine both use

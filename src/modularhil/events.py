@@ -131,7 +131,8 @@ class EpisodeEnd(Event):
 
 
 EVENT_TYPES: dict[str, type[Event]] = {
-    cls.kind: cls for cls in (
+    cls.kind: cls
+    for cls in (
         EpisodeStart,
         ForwardPass,
         QueryEvent,

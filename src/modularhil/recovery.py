@@ -72,7 +72,7 @@ class Query:
     confidence: float
 
 
-class NoAnswer(Exception):  # noqa: N818 - it is a situation, not a bug
+class NoAnswer(Exception):
     """Raised by a :class:`Human` who gave no answer in time (an interface's timeout
     with the policy "act autonomously"): the loop records an
     :class:`~modularhil.events.UnansweredQuery`, learns nothing, and executes."""
