@@ -1,0 +1,31 @@
+"""How a person answers the robot: the four questions as data, and the interfaces
+that show them (tablet web app, voice, terminal). Applications of the core: the
+session runner hands each :class:`~modularhil.recovery.Query` to an
+:class:`Interface` through :class:`InterfaceHuman`."""
+
+from modularhil.interfaces.base import (
+    STATUSES,
+    Interface,
+    InterfaceHuman,
+    TimeoutPolicy,
+)
+from modularhil.interfaces.questionnaire import QUESTIONS, parse_questionnaire
+from modularhil.interfaces.questions import (
+    AnswerError,
+    Question,
+    make_question,
+    normalise_food,
+)
+
+__all__ = [
+    "QUESTIONS",
+    "STATUSES",
+    "AnswerError",
+    "Interface",
+    "InterfaceHuman",
+    "Question",
+    "TimeoutPolicy",
+    "make_question",
+    "normalise_food",
+    "parse_questionnaire",
+]
