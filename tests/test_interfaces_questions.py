@@ -1,0 +1,228 @@
+"""The four questions: what each shows, and validation of raw answers at the boundary."""
+
+import numpy as np
+import pytest
+from feeding_fakes import fake_backends, fake_confidences
+
+from modularhil import RecoveryLoop, make_algorithm, make_selector
+from modularhil.feeding.execution import PlateExecutor
+from modularhil.feeding.participant import ParticipantProfile, SimulatedParticipant
+from modularhil.feeding.pipeline import BiteAcquisition, crop_box
+from modularhil.feeding.plate import generate_plate
+from modularhil.interfaces import (
+    AnswerError,
+    InterfaceHuman,
+    TimeoutPolicy,
+    make_question,
+    normalise_food,
+    parse_questionnaire,
+)
+from modularhil.recovery import NoAnswer, Query
+
+
+def plate():
+    return generate_plate("savory-salad", 3)
+
+
+def raw_from(question, answer):
+    """What a person would tap/say to give ``answer`` (a simulated participant's)."""
+    if question.kind == "food":
+        return {"food": answer["food"]}
+    if question.kind == "box":
+        return {"box": answer["box"], "food": answer["food"]}
+    if question.kind == "skill":
+        return {"skill": answer["skill"]}
+    ox, oy = question.offset
+    x1, y1, x2, y2 = answer["params"]
+    return {"points": [x1 - ox, y1 - oy, x2 - ox, y2 - oy]}
+
+
+class Recorder:
+    """A participant whose answers go through the question as raw taps."""
+
+    def __init__(self, p):
+        self.plate = p
+        self.participant = SimulatedParticipant(
+            ParticipantProfile("P1", label_accuracy=1.0), p, np.random.default_rng(0)
+        )
+        self.questions = []
+
+    def answer(self, query):
+        q = make_question(query, self.plate.image, self.plate.foods, f"q{len(self.questions)}")
+        self.questions.append(q)
+        truth = self.participant.answer(query)
+        raw = raw_from(q, truth)
+        if q.kind == "points":  # keep only what the crop can show
+            w, h = q.size
+            raw["points"] = [min(max(v, 0), (w, h)[i % 2]) for i, v in enumerate(raw["points"])]
+        parsed = q.parse(raw)
+        if q.kind != "points":
+            assert (
+                parsed["food" if q.kind in ("food", "box") else "skill"]
+                == truth["food" if q.kind in ("food", "box") else "skill"]
+            )
+        return parsed
+
+
+def test_each_module_gets_its_question_and_raw_taps_parse_to_the_pipeline_format():
+    p = plate()
+    pipe = BiteAcquisition(fake_backends(), fake_confidences())
+    human = Recorder(p)
+    loop = RecoveryLoop(
+        pipe.graph(),
+        pipe.policies(p.image, np.random.default_rng(0)),
+        make_selector("topo"),
+        make_algorithm("query-for-all"),
+        max_executions=1,
+    )
+    rec = loop.run(p.image, human, PlateExecutor(p, np.random.default_rng(1)))
+    kinds = [q.kind for q in human.questions]
+    assert kinds == ["food", "box", "skill", "points"]
+    food, box, skill, points = human.questions
+    assert food.prompt == "Could you tell me a food item that is on the plate?"
+    assert skill.prompt == "For the food item on the plate, what skill should I use?"
+    assert food.choices[:3] == p.foods and food.image.shape == p.image.shape
+    assert box.size == (640, 480)
+    # the skill and points questions show the crop of the current box
+    x1, y1, x2, y2 = crop_box(rec.queries[1].answer["box"], p.image.shape)
+    assert points.offset == (x1, y1) and points.size == (x2 - x1, y2 - y1)
+    assert (
+        "longer edge" in points.instructions
+        or "scoop" in points.instructions.lower()
+        or "twirl" in points.instructions
+    )
+    # the answers the loop got are full module outputs, in plate-image pixels
+    params = rec.queries[3].answer["params"]
+    assert x1 <= params[0] <= x2 and y1 <= params[1] <= y2
+    assert rec.queries[3].answer["skill"] == rec.queries[2].answer["skill"]
+    public = points.to_public()
+    assert public["kind"] == "points" and public["image_size"] == [x2 - x1, y2 - y1]
+
+
+def test_free_text_food_is_forgiven_but_must_be_a_food():
+    assert normalise_food("  Cherry   Tomatoes ") == "cherry tomato"
+    assert normalise_food("Green-Bean") == "green beans"
+    assert normalise_food("pizza") is None
+    q = _question("food_type")
+    assert q.parse({"food": "LETTUCE"})["food"] == "lettuce"
+    for bad in ({"food": "pizza"}, {"food": ""}, {"food": 3}, {}, {"food": "x" * 65}):
+        with pytest.raises(AnswerError):
+            q.parse(bad)
+
+
+def _question(module):
+    p = plate()
+    food_out = {"food": "chicken", "ranked": [["chicken", 90.0], ["rice", 5.0]]}
+    box_out = {"food": "chicken", "box": [100.0, 100.0, 160.0, 150.0], "score": 0.8}
+    skill_out = {**box_out, "skill": "skewer", "ranked": [["skewer", 90.0]]}
+    inputs = {
+        "food_type": {"state": p.image},
+        "bounding_box": {"food_type": food_out},
+        "skill": {"bounding_box": box_out},
+        "skill_parameters": {"skill": skill_out},
+    }[module]
+    output = {
+        "food_type": food_out,
+        "bounding_box": box_out,
+        "skill": skill_out,
+        "skill_parameters": {},
+    }[module]
+    return make_question(Query(module, 0, 0.3, inputs, output, 0.0), p.image, p.foods, "q1")
+
+
+@pytest.mark.parametrize(
+    "module,bad,why",
+    [
+        ("bounding_box", {"box": [0, 0, 700, 10]}, "inside the picture"),
+        ("bounding_box", {"box": [-1, 0, 10, 10]}, "inside the picture"),
+        ("bounding_box", {"box": [10, 10, 11, 40]}, "too small"),
+        ("bounding_box", {"box": [1, 2, 3]}, "four numbers"),
+        ("bounding_box", {"box": [1, 2, 3, "4"]}, "four numbers"),
+        ("bounding_box", {"box": [1, 2, 30, True]}, "four numbers"),
+        ("bounding_box", {"box": [1, 2, 30, float("nan")]}, "finite"),
+        ("bounding_box", {"box": [1, 2, 30, 40], "food": "pizza"}, "not one of the foods"),
+        ("skill", {"skill": "stab"}, "choose a skill"),
+        ("skill", {"skill": None}, "choose a skill"),
+        ("skill_parameters", {"points": [0, 0, 61, 10]}, "inside the picture"),
+        ("skill_parameters", {"points": [5, 5, 5.5, 5]}, "two different points"),
+    ],
+)
+def test_bad_answers_are_refused_with_a_reason(module, bad, why):
+    with pytest.raises(AnswerError, match=why):
+        _question(module).parse(bad)
+
+
+def test_good_box_and_points_are_normalised_and_moved_to_plate_pixels():
+    box = _question("bounding_box").parse({"box": [150, 140, 100, 90]})
+    assert box == {"food": "chicken", "box": [100.0, 90.0, 150.0, 140.0], "score": 1.0}
+    pts = _question("skill_parameters").parse({"points": [10, 20, 30, 20]})
+    assert pts["params"] == [110.0, 120.0, 130.0, 120.0]
+    assert pts["skill"] == "skewer" and "ranked" not in pts and pts["variance"] == 0.0
+    sk = _question("skill").parse({"skill": " Scoop "})
+    assert sk["skill"] == "scoop" and sk["box"] == [100.0, 100.0, 160.0, 150.0]
+
+
+def test_questionnaire_needs_four_integers_from_one_to_five():
+    good = {"mental_physical_demand": 2, "effort": 1, "subjective_success": 5, "satisfaction": 4}
+    assert parse_questionnaire(good) == good
+    for bad in (
+        {**good, "effort": 0},
+        {**good, "effort": 6},
+        {**good, "effort": "3"},
+        {**good, "effort": True},
+        {k: v for k, v in good.items() if k != "effort"},
+        {**good, "joy": 3},
+    ):
+        with pytest.raises(AnswerError):
+            parse_questionnaire(bad)
+
+
+class _Silent:
+    def __init__(self, answers_after=None):
+        self.calls, self.statuses, self.answers_after = 0, [], answers_after
+
+    def ask(self, question, timeout_s):
+        self.calls += 1
+        if self.answers_after is not None and self.calls > self.answers_after:
+            return question.parse({"food": "chicken"})
+        raise TimeoutError
+
+    def status(self, state, detail=""):
+        self.statuses.append((state, detail))
+
+    def questionnaire(self, method, timeout_s):
+        raise TimeoutError
+
+    def close(self):
+        pass
+
+
+def test_timeout_policy_act_raises_no_answer_and_says_so():
+    ui = _Silent()
+    human = InterfaceHuman(ui, TimeoutPolicy(5.0, "act"))
+    human.new_bite(1, plate().image, plate().foods)
+    with pytest.raises(NoAnswer):
+        human.answer(_query("food_type"))
+    assert ui.calls == 1 and "on my own" in ui.statuses[-1][1]
+
+
+def test_timeout_policy_ask_again_waits_and_asks_the_same_question():
+    ui = _Silent(answers_after=2)
+    slept = []
+    human = InterfaceHuman(ui, TimeoutPolicy(5.0, "ask-again", retry_after_s=7), sleep=slept.append)
+    human.new_bite(2, plate().image, plate().foods)
+    assert human.answer(_query("food_type"))["food"] == "chicken"
+    assert ui.calls == 3 and slept == [7, 7]
+    assert any("ask again in 7 s" in d for _, d in ui.statuses)
+    assert human.question(_query("food_type")).id == "b2-q2"
+
+
+def _query(module):
+    q = _question(module)
+    return Query(module, 0, 0.3, {"state": plate().image}, {"food": q.food, "ranked": []}, 0.0)
+
+
+def test_timeout_policy_is_validated():
+    for bad in (dict(seconds=0), dict(seconds=-1), dict(action="shrug"), dict(retry_after_s=-1)):
+        with pytest.raises(ValueError):
+            TimeoutPolicy(**bad)
