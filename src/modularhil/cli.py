@@ -304,4 +304,9 @@ def main() -> None:
 
 
 # The synthetic-study commands register themselves on ``app``.
-from modularhil import cli_calibrate, cli_experiments, cli_feeding  # noqa: E402, F401
+from modularhil import (  # noqa: E402, F401
+    cli_calibrate,
+    cli_experiments,
+    cli_feeding,
+    cli_session,
+)

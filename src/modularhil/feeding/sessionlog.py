@@ -194,6 +194,36 @@ class SessionLog:
         cols = [c[0] for c in cur.description]
         return [dict(zip(cols, row, strict=True)) for row in cur]
 
+    def session(self, session: str) -> dict[str, Any] | None:
+        cur = self.db.execute("SELECT * FROM sessions WHERE id = ?", (session,))
+        cols = [c[0] for c in cur.description]
+        row = cur.fetchone()
+        return None if row is None else dict(zip(cols, row, strict=True))
+
+    def events_by_bite(self, session: str) -> dict[int, list[dict[str, Any]]]:
+        """The session's events grouped by bite, each bite's in the order written."""
+        out: dict[int, list[dict[str, Any]]] = {}
+        for bite, data in self.db.execute(
+            "SELECT bite, data FROM events WHERE session = ? ORDER BY seq", (session,)
+        ):
+            out.setdefault(int(bite), []).append(json.loads(data))
+        return out
+
+    def bite_numbers(self, session: str) -> set[int]:
+        """The bites of ``session`` whose outcome is recorded."""
+        return {
+            int(b)
+            for (b,) in self.db.execute("SELECT bite FROM bites WHERE session = ?", (session,))
+        }
+
+    def has_questionnaire(self, participant: str, method: str, study: str | None = None) -> bool:
+        row = self.db.execute(
+            "SELECT satisfaction FROM questionnaires WHERE study = ? AND participant = ? AND "
+            "method = ?",
+            (study or "", participant, method),
+        ).fetchone()
+        return row is not None and row[0] is not None
+
     def events(self, session: str) -> Iterator[dict[str, Any]]:
         for (data,) in self.db.execute(
             "SELECT data FROM events WHERE session = ? ORDER BY seq", (session,)

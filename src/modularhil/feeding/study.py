@@ -39,7 +39,7 @@ from modularhil.feeding.pipeline import Backends, BiteAcquisition, CachedBackend
 from modularhil.feeding.plate import Plate, generate_plate
 from modularhil.feeding.sessionlog import SessionLog
 from modularhil.querying import KnownFailureGuard, QueryingAlgorithm, make_algorithm
-from modularhil.recovery import Human, Query, RecoveryLoop
+from modularhil.recovery import Executor, Human, Query, RecoveryLoop
 from modularhil.selectors import GraphQuery, ModuleSelector, make_selector
 
 METHODS: dict[str, tuple[str, str]] = {
@@ -178,10 +178,13 @@ def play_plate(
     on_event: Callable[[int, Event], None] | None = None,
     images: Path | None = None,
     evidence: bool = False,
+    wrap_executor: Callable[[int, Executor], Executor] | None = None,
 ) -> list[dict[str, Any]]:
     """Acquire ``bites`` items from ``plate``, one recovery episode each (an acquired
     item leaves the plate). ``rng_for(bite, stream)`` seeds the world's noise.
-    ``evidence``: the evidence-aware option (:mod:`modularhil.feeding.evidence`)."""
+    ``evidence``: the evidence-aware option (:mod:`modularhil.feeding.evidence`).
+    ``wrap_executor(bite, executor)`` may wrap the robot's executions (e.g. to tell
+    the person what it is doing)."""
     graph = pipeline.graph(cost_scale)
     out = []
     for b in range(bites):
@@ -208,7 +211,8 @@ def play_plate(
             on_event=partial(_notify, listeners) if listeners else None,
             view_transform=transform,
         )
-        record = loop.run(plate.image, human, executor, bite=b + 1, plate=plate.name)
+        acting: Executor = executor if wrap_executor is None else wrap_executor(b, executor)
+        record = loop.run(plate.image, human, acting, bite=b + 1, plate=plate.name)
         last = executor.results[-1] if executor.results else None
         food = None
         if record.executions:

@@ -99,6 +99,11 @@ class Question:
     """The module's inputs' output (the parent's dict) the answer is built on."""
 
     @property
+    def guess_text(self) -> str | None:
+        """The robot's own answer in words ("chicken", "skewer"), if it has one."""
+        return _guess_text(self.kind, self.guess)
+
+    @property
     def size(self) -> tuple[int, int] | None:
         """(width, height) of the image to point at."""
         if self.image is None:
@@ -114,7 +119,7 @@ class Question:
             "prompt": self.prompt,
             "choices": list(self.choices),
             "food": self.food,
-            "guess": _guess_text(self.kind, self.guess),
+            "guess": self.guess_text,
             "instructions": self.instructions,
             "image_size": list(self.size) if self.size else None,
         }
@@ -200,15 +205,16 @@ def make_question(
     query: Query, plate_image: np.ndarray, plate_foods: Sequence[str], qid: str
 ) -> Question:
     """The question for ``query`` on this plate. ``plate_foods``: the foods the person
-    may name (the plate's menu, as the study staff know it), tried before the robot's
-    own top-5."""
+    may name (the plate's menu, as the study staff know it): the food question's
+    choices (the robot's top-5 when the menu is not known). Free text may name any
+    known food."""
     kind = KIND_OF_MODULE.get(query.module)
     if kind is None:
         raise ValueError(f"no question for module {query.module!r}")
     output = query.output if isinstance(query.output, Mapping) else {}
     if kind == "food":
         ranked = [r[0] for r in output.get("ranked", []) if r and r[0] in FOODS]
-        choices = tuple(dict.fromkeys([*plate_foods, *ranked]))
+        choices = tuple(plate_foods) or tuple(ranked)  # the menu if known, else the guesses
         return Question(
             qid,
             kind,
@@ -234,7 +240,7 @@ def make_question(
             output,
             image=plate_image,
             context=parent,
-            instructions="Tap one corner, then the opposite corner. Tap Redo to start again.",
+            instructions="Tap one corner of the box, then the opposite corner.",
         )
     if kind == "skill":
         box = parent.get("box")

@@ -1,0 +1,279 @@
+"""``modularhil feeding run`` and ``modularhil serve``: a feeding session with a real
+person at the tablet, by voice or at the terminal; logged, and resumable."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from modularhil.cli import app, fail, out
+from modularhil.cli_feeding import (
+    CalibrationOpt,
+    SeedOpt,
+    WeightsOpt,
+    _backends,
+    _confidences,
+    _need_feeding_extra,
+    feeding_app,
+)
+
+INTERFACES = ("web", "voice", "terminal")
+
+PlateOpt = Annotated[
+    str | None, typer.Option(help="The plate (savory-salad, thanksgiving, mixed-salad, ...).")
+]
+MethodOpt = Annotated[
+    str | None, typer.Option(help="The method: ours, never, always or confidence.")
+]
+ParticipantOpt = Annotated[str, typer.Option(help="The participant's id (as in your records).")]
+DbOpt = Annotated[Path, typer.Option("--db", help="The session log (SQLite); created if missing.")]
+ResumeOpt = Annotated[
+    str | None,
+    typer.Option(
+        help="Resume this session where it stopped (answered questions are not asked again)."
+    ),
+]
+SessionOpt = Annotated[
+    str | None, typer.Option("--session", help="Id of a new session (default: made up).")
+]
+HostOpt = Annotated[
+    str,
+    typer.Option(
+        help="Interface the tablet server listens on. Anything but 127.0.0.1 needs the "
+        "pairing token, printed with the URL and as a QR code."
+    ),
+]
+PortOpt = Annotated[int, typer.Option(help="Port of the tablet server (0: any free port).")]
+TokenOpt = Annotated[
+    str | None, typer.Option(help="Pairing token (default: a random one when not on loopback).")
+]
+TimeoutOpt = Annotated[
+    float | None,
+    typer.Option("--timeout", help="Seconds to wait for an answer (default: no limit)."),
+]
+OnTimeoutOpt = Annotated[
+    str,
+    typer.Option(
+        help="What an unanswered question leads to: 'act' (the robot tries on its own) or "
+        "'ask-again' (it asks again after --retry-after seconds)."
+    ),
+]
+RetryOpt = Annotated[float, typer.Option(help="Seconds before asking again (ask-again).")]
+BitesOpt = Annotated[int, typer.Option(help="Items to acquire from the plate.")]
+AttemptsOpt = Annotated[int, typer.Option(help="Attempts per item at most.")]
+QuestionnaireOpt = Annotated[
+    bool, typer.Option(help="Ask the four Likert questions at the end of the session.")
+]
+FeedbackOpt = Annotated[
+    bool, typer.Option(help="M1 and M3 reuse the person's corrections (feedback store).")
+]
+HeteroOpt = Annotated[
+    bool, typer.Option("--heterogeneity", help="The faulty food detector of the second study.")
+]
+EvidenceOpt = Annotated[
+    bool, typer.Option("--evidence", help="Beyond the paper: evidence-aware confidences.")
+]
+ImagesOpt = Annotated[
+    Path | None,
+    typer.Option(help="Folder for pictures (terminal questions, annotated attempts)."),
+]
+
+
+def _interface(kind: str, host: str, port: int, token: str | None, images: Path) -> Any:
+    if kind == "terminal":
+        from modularhil.interfaces.terminal import TerminalInterface
+
+        return TerminalInterface(images=images)
+    web = _web(host, port, token)
+    if kind == "web":
+        return web
+    try:
+        from modularhil.interfaces.voice import VoiceInterface
+
+        return VoiceInterface(fallback=web)
+    except (ImportError, RuntimeError, OSError) as e:
+        web.close()
+        raise fail(str(e)) from None
+
+
+def _web(host: str, port: int, token: str | None) -> Any:
+    try:
+        from modularhil.interfaces.web import WebInterface, pairing_banner
+    except ImportError:
+        raise fail("the tablet app needs the web extra: pip install 'modularhil[web]'") from None
+    try:
+        web = WebInterface(host=host, port=port, token=token)
+    except (OSError, ValueError, RuntimeError) as e:
+        raise fail(f"cannot start the tablet server on {host}:{port}: {e}") from None
+    out.print("Open this on the tablet:")
+    out.print(pairing_banner(web.url), highlight=False, markup=False)
+    return web
+
+
+def run_command(
+    interface: str,
+    plate: str | None,
+    method: str | None,
+    participant: str,
+    db: Path,
+    resume: str | None,
+    session: str | None,
+    seed: int,
+    bites: int,
+    attempts: int,
+    heterogeneity: bool,
+    evidence: bool,
+    feedback: bool,
+    questionnaire: bool,
+    timeout: float | None,
+    on_timeout: str,
+    retry_after: float,
+    host: str,
+    port: int,
+    token: str | None,
+    images: Path | None,
+    weights: Path | None,
+    calibration: Path | None,
+) -> None:
+    _need_feeding_extra()
+    from modularhil.feeding.sessionlog import SessionLog
+    from modularhil.interfaces.session import ResumeError, SessionSpec, load_spec, run_session
+
+    if interface not in INTERFACES:
+        raise fail(f"unknown interface {interface!r} (choose from {', '.join(INTERFACES)})")
+    log = SessionLog(db)
+    try:
+        if resume is not None:
+            try:
+                spec = load_spec(log, resume)
+            except ResumeError as e:
+                raise fail(str(e)) from None
+            if plate not in (None, spec.plate) or method not in (None, spec.method):
+                raise fail(
+                    f"session {resume!r} is {spec.method} on {spec.plate}: drop --plate and "
+                    "--method when resuming"
+                )
+        else:
+            if plate is None or method is None:
+                raise fail("give --plate and --method (or --resume SESSION)")
+            sid = session or f"{participant}-{method}-{plate}-{time.strftime('%Y%m%d-%H%M%S')}"
+            try:
+                spec = SessionSpec(
+                    id=sid,
+                    participant=participant,
+                    plate=plate,
+                    method=method,
+                    interface=interface,
+                    seed=seed,
+                    bites=bites,
+                    attempts=attempts,
+                    heterogeneity=heterogeneity,
+                    evidence=evidence,
+                    feedback=feedback,
+                    questionnaire=questionnaire,
+                    timeout_s=timeout,
+                    on_timeout=on_timeout,
+                    retry_after_s=retry_after,
+                )
+            except ValueError as e:
+                raise fail(str(e)) from None
+        backends, confidences = _backends(weights), _confidences(calibration)
+        pictures = images or db.parent / "images" / spec.id
+        ui = _interface(interface, host, port, token, pictures)
+        verb = "resuming" if resume else "session"
+        out.print(f"{verb} {spec.id}: {spec.method} on {spec.plate}, log {db}", highlight=False)
+        out.print(f"(if it stops, go on with --resume {spec.id})", highlight=False)
+        try:
+            result = run_session(
+                spec,
+                ui,
+                log=log,
+                backends=backends,
+                confidences=confidences,
+                resume=resume is not None,
+                images=pictures,
+            )
+        except ResumeError as e:
+            raise fail(str(e)) from None
+        except (EOFError, KeyboardInterrupt):
+            raise fail(f"stopped; go on with --resume {spec.id}") from None
+        finally:
+            ui.close()
+    finally:
+        log.close()
+    got = sum(b["success"] for b in result.bites)
+    asked = sum(b["queries"] for b in result.bites)
+    out.print(
+        f"done: {got} of {len(result.bites)} bites acquired, {asked} questions"
+        + (f" ({result.replayed_events} events replayed from the log)" if resume else ""),
+        highlight=False,
+    )
+
+
+@feeding_app.command("run")
+def feeding_run(
+    interface: Annotated[
+        str, typer.Option(help="How the person answers: web (tablet), voice or terminal.")
+    ] = "terminal",
+    plate: PlateOpt = None,
+    method: MethodOpt = None,
+    participant: ParticipantOpt = "P01",
+    db: DbOpt = Path("sessions.sqlite"),
+    resume: ResumeOpt = None,
+    session: SessionOpt = None,
+    seed: SeedOpt = 0,
+    bites: BitesOpt = 5,
+    attempts: AttemptsOpt = 3,
+    heterogeneity: HeteroOpt = False,
+    evidence: EvidenceOpt = False,
+    feedback: FeedbackOpt = True,
+    questionnaire: QuestionnaireOpt = True,
+    timeout: TimeoutOpt = None,
+    on_timeout: OnTimeoutOpt = "act",
+    retry_after: RetryOpt = 30.0,
+    host: HostOpt = "127.0.0.1",
+    port: PortOpt = 8765,
+    token: TokenOpt = None,
+    images: ImagesOpt = None,
+    weights: WeightsOpt = None,
+    calibration: CalibrationOpt = None,
+) -> None:
+    """A feeding session with a person on the simulated plate: every event is logged
+    before the robot acts, and a stopped session resumes with --resume."""
+    run_command(**locals())
+
+
+@app.command("serve")
+def serve(
+    plate: PlateOpt = None,
+    method: MethodOpt = None,
+    participant: ParticipantOpt = "P01",
+    db: DbOpt = Path("sessions.sqlite"),
+    resume: ResumeOpt = None,
+    session: SessionOpt = None,
+    seed: SeedOpt = 0,
+    host: HostOpt = "127.0.0.1",
+    port: PortOpt = 8765,
+    token: TokenOpt = None,
+    timeout: TimeoutOpt = None,
+    on_timeout: OnTimeoutOpt = "act",
+    retry_after: RetryOpt = 30.0,
+    questionnaire: QuestionnaireOpt = True,
+    weights: WeightsOpt = None,
+    calibration: CalibrationOpt = None,
+) -> None:
+    """Serve the tablet app and run a feeding session through it (the same as
+    'feeding run --interface web')."""
+    run_command(
+        interface="web",
+        bites=5,
+        attempts=3,
+        heterogeneity=False,
+        evidence=False,
+        feedback=True,
+        images=None,
+        **locals(),
+    )

@@ -1,0 +1,354 @@
+"""A feeding session with a real person: crash-safe, and resumable from its log.
+
+One session is one participant eating one plate with one method (the study's unit),
+through one :class:`~modularhil.interfaces.base.Interface`. Every event (the start,
+each forward pass with its confidences, each question and its answer, each
+unanswered question, each execution and its outcome, the end) is committed to the
+session log before the robot goes on, and so is each bite's outcome and the
+questionnaire.
+
+Resuming (``resume=True``) rebuilds the session exactly: the robot is deterministic
+given the session's seeds, so it replays the logged prefix (the same plate, the
+same forward passes, the *logged* answers instead of asking, the same executions of
+the simulated plate) and checks every replayed event against the log; where the log
+ends, it goes on live. A question that was answered is never asked again; a question
+that was open when the process died is asked again; an execution that was under way
+is run again (its outcome was never recorded). If the replay disagrees with the log
+(the code or the models changed) it stops with :class:`ResumeError` instead of
+guessing. The feedback store is rebuilt by the same replay, so retrieval sees
+exactly the corrections it saw before.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Mapping
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+from typing import Any
+
+from modularhil.events import Event, event_from_dict
+from modularhil.feedback import FeedbackStore
+from modularhil.feeding.confidence import ModuleConfidences
+from modularhil.feeding.embedding import CachedEmbedder, FoodEmbedder
+from modularhil.feeding.foods import PLATES
+from modularhil.feeding.pipeline import Backends, BiteAcquisition
+from modularhil.feeding.plate import Plate, generate_plate
+from modularhil.feeding.sessionlog import SessionLog
+from modularhil.feeding.study import METHODS, _rng, build_method, plate_seed, play_plate
+from modularhil.interfaces.base import Interface, InterfaceHuman, TimeoutPolicy
+from modularhil.recovery import Executor, Human, NoAnswer, Query
+
+
+class ResumeError(RuntimeError):
+    """The session cannot be resumed (unknown, finished, or its log disagrees)."""
+
+
+@dataclass(frozen=True)
+class SessionSpec:
+    """Everything that defines a session (stored in the log, read back on resume)."""
+
+    id: str
+    participant: str
+    plate: str
+    method: str
+    interface: str = "terminal"
+    seed: int = 0
+    bites: int = 5
+    attempts: int = 3
+    heterogeneity: bool = False
+    evidence: bool = False
+    feedback: bool = True
+    study: str | None = None
+    questionnaire: bool = True
+    timeout_s: float | None = None
+    on_timeout: str = "act"
+    retry_after_s: float = 30.0
+
+    def __post_init__(self) -> None:
+        if not self.id or len(self.id) > 120:
+            raise ValueError("a session id must have 1 to 120 characters")
+        if not self.participant:
+            raise ValueError("give the participant's id")
+        if self.plate not in PLATES:
+            raise ValueError(f"unknown plate {self.plate!r} (choose from {', '.join(PLATES)})")
+        if self.method not in METHODS:
+            raise ValueError(f"unknown method {self.method!r} (choose from {', '.join(METHODS)})")
+        if self.bites < 1 or self.attempts < 1:
+            raise ValueError("bites and attempts must be >= 1")
+        TimeoutPolicy(self.timeout_s, self.on_timeout, self.retry_after_s)  # type: ignore[arg-type]
+
+    @property
+    def policy(self) -> TimeoutPolicy:
+        return TimeoutPolicy(self.timeout_s, self.on_timeout, self.retry_after_s)  # type: ignore[arg-type]
+
+    @property
+    def plate_seed(self) -> int:
+        return plate_seed(self.seed, 0, self.plate)
+
+    def rng_for(self, bite: int, stream: int) -> Any:
+        return _rng(self.seed, 0, self.plate, bite, stream)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> SessionSpec:
+        names = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in data.items() if k in names})
+
+
+@dataclass
+class SessionResult:
+    spec: SessionSpec
+    bites: list[dict[str, Any]]
+    questionnaire: dict[str, int] | None
+    replayed_events: int
+    """Events taken from the log instead of being lived again (0 for a new session)."""
+
+
+def load_spec(log: SessionLog, session: str) -> SessionSpec:
+    """The spec of a logged session (for ``--resume``)."""
+    row = log.session(session)
+    if row is None:
+        known = ", ".join(s["id"] for s in log.sessions()[-5:]) or "none"
+        raise ResumeError(f"no session {session!r} in {log.path} (latest: {known})")
+    try:
+        return SessionSpec.from_dict(json.loads(row["config"])["spec"])
+    except (KeyError, TypeError, ValueError) as e:
+        raise ResumeError(f"session {session!r} was not started by a live run ({e})") from None
+
+
+class _Replay:
+    """The logged prefix of each bite: answers to give back, events to check."""
+
+    def __init__(self, log: SessionLog, session: str, logged: dict[int, list[dict[str, Any]]]):
+        self.log, self.session = log, session
+        self.logged = logged
+        self.checked: dict[int, int] = {}
+        self.answers: dict[int, list[dict[str, Any]]] = {
+            b: [e for e in evs if e["type"] in ("query", "unanswered")] for b, evs in logged.items()
+        }
+        self.executions = {
+            b: sum(e["type"] == "execution" for e in evs) for b, evs in logged.items()
+        }
+        self.replayed = 0
+
+    def record(self, bite: int, event: Event) -> None:
+        """Check ``event`` against the log where the log has it; write it where not."""
+        k = self.checked.get(bite, 0)
+        logged = self.logged.get(bite, [])
+        if k < len(logged):
+            self._check(bite, k, logged[k], event)
+            self.checked[bite] = k + 1
+            self.replayed += 1
+            return
+        self.log.event(self.session, bite, event)
+
+    def _check(self, bite: int, k: int, logged: dict[str, Any], event: Event) -> None:
+        want = event_from_dict(logged)
+        same = type(want) is type(event)
+        if same and event.kind == "query":
+            same = (want.module, want.answer) == (event.module, event.answer)  # type: ignore[attr-defined]
+        elif same and event.kind == "unanswered":
+            same = want.module == event.module  # type: ignore[attr-defined]
+        elif same and event.kind == "execution":
+            same = want.success == event.success  # type: ignore[attr-defined]
+        elif same and event.kind == "forward":
+            same = want.recomputed == event.recomputed  # type: ignore[attr-defined]
+        if not same:
+            raise ResumeError(
+                f"session {self.session!r}, bite {bite}, event {k + 1}: the log has "
+                f"{_describe(logged)} but the robot now does {_describe(event.to_dict())}; "
+                "were the code, the models or the calibration changed since it ran?"
+            )
+
+    def next_answer(self, bite: int) -> dict[str, Any] | None:
+        pending = self.answers.get(bite)
+        return pending.pop(0) if pending else None
+
+    def replaying_execution(self, bite: int, done: int) -> bool:
+        return done < int(self.executions.get(bite, 0))
+
+
+def _describe(e: Mapping[str, Any]) -> str:
+    kind = e.get("type")
+    if kind in ("query", "unanswered"):
+        return f"a {kind} about {e.get('module')!r}"
+    if kind == "execution":
+        return f"an execution that {'succeeded' if e.get('success') else 'failed'}"
+    return f"a {kind} event"
+
+
+class _ReplayingHuman:
+    """Gives the logged answers of a bite back in order, then asks the person."""
+
+    def __init__(self, replay: _Replay, bite: int, live: InterfaceHuman):
+        self.replay, self.bite, self.live = replay, bite, live
+
+    def answer(self, query: Query) -> Any:
+        logged = self.replay.next_answer(self.bite)
+        if logged is None:
+            return self.live.answer(query)
+        if logged["module"] != query.module:
+            raise ResumeError(
+                f"bite {self.bite}: the log answered {logged['module']!r} but the robot now "
+                f"asks about {query.module!r}; were the code or the models changed?"
+            )
+        self.live.asked += 1  # keep question ids as they were
+        if logged["type"] == "unanswered":
+            raise NoAnswer(str(logged.get("reason", "timeout")), float(logged["waited_s"]))
+        return logged["answer"]
+
+
+class _Announcing:
+    """Tells the person what the robot does before and after each live execution."""
+
+    def __init__(
+        self, inner: Executor, interface: Interface, replaying: Callable[[int], bool]
+    ) -> None:
+        self.inner, self.interface, self.replaying = inner, interface, replaying
+        self.done = 0
+
+    def execute(self, action: Any) -> bool:
+        live = not self.replaying(self.done)
+        self.done += 1
+        if live:
+            food = action.get("food") if isinstance(action, Mapping) else None
+            skill = action.get("skill") if isinstance(action, Mapping) else None
+            what = f"the {food}" if food else "a bite"
+            how = f" ({skill})" if skill else ""
+            self.interface.status("executing", f"Picking up {what}{how}...")
+        ok = bool(self.inner.execute(action))
+        if live:
+            if ok:
+                self.interface.status("succeeded", "Got it!")
+            else:
+                self.interface.status("failed", "That did not work. Let me think again.")
+        return ok
+
+
+def run_session(
+    spec: SessionSpec,
+    interface: Interface,
+    *,
+    log: SessionLog,
+    backends: Backends,
+    confidences: ModuleConfidences,
+    resume: bool = False,
+    images: str | Path | None = None,
+    feedback_dir: str | Path | None = None,
+    questionnaire_label: str = "the last method",
+) -> SessionResult:
+    """Run (or resume) ``spec`` with a person at ``interface``; see the module doc."""
+    existing = log.session(spec.id)
+    if resume:
+        if existing is None:
+            raise ResumeError(f"no session {spec.id!r} in {log.path}")
+        logged = log.events_by_bite(spec.id)
+        recorded = log.bite_numbers(spec.id)
+    else:
+        if existing is not None:
+            raise ResumeError(
+                f"session {spec.id!r} already exists in {log.path}: resume it with "
+                f"--resume {spec.id}, or choose another id"
+            )
+        log.start_session(
+            spec.id,
+            participant=spec.participant,
+            method=spec.method,
+            plate=spec.plate,
+            interface=spec.interface,
+            plate_seed=spec.plate_seed,
+            study=spec.study,
+            heterogeneity=spec.heterogeneity,
+            config={"spec": spec.to_dict()},
+        )
+        logged, recorded = {}, set()
+    replay = _Replay(log, spec.id, logged)
+    finished = existing is not None and existing["status"] == "completed"
+
+    bites: list[dict[str, Any]] = []
+    if not finished:
+        bites = _play(spec, interface, replay, log, backends, confidences, images, feedback_dir)
+        for b in bites:
+            if b["bite"] not in recorded:
+                log.bite(
+                    spec.id,
+                    b["bite"],
+                    success=b["success"],
+                    queries=b["queries"],
+                    executions=b["executions"],
+                    query_cost=b["query_cost"],
+                    reason=b["reason"],
+                )
+        log.end_session(spec.id)
+
+    scores = None
+    if spec.questionnaire and not log.has_questionnaire(spec.participant, spec.method, spec.study):
+        interface.status("idle", "Please answer four short questions about this session.")
+        scores = interface.questionnaire(questionnaire_label, None)
+        log.questionnaire(spec.participant, spec.method, scores, study=spec.study)
+    interface.status("done", "All done. Thank you!")
+    return SessionResult(spec, bites, scores, replay.replayed)
+
+
+def _play(
+    spec: SessionSpec,
+    interface: Interface,
+    replay: _Replay,
+    log: SessionLog,
+    backends: Backends,
+    confidences: ModuleConfidences,
+    images: str | Path | None,
+    feedback_dir: str | Path | None,
+) -> list[dict[str, Any]]:
+    store = None
+    if spec.feedback:
+        folder = Path(feedback_dir) if feedback_dir is not None else log.path.parent / "feedback"
+        folder.mkdir(parents=True, exist_ok=True)
+        path = folder / f"{spec.id}.sqlite"
+        for suffix in ("", "-wal", "-shm"):  # rebuilt by the replay, never trusted
+            Path(str(path) + suffix).unlink(missing_ok=True)
+        store = FeedbackStore(path)
+    pipeline = BiteAcquisition(
+        backends,
+        confidences,
+        heterogeneity=spec.heterogeneity,
+        feedback=store,
+        embedder=CachedEmbedder(FoodEmbedder()),
+    )
+    human = InterfaceHuman(interface, spec.policy)
+    plate = generate_plate(spec.plate, spec.plate_seed)
+
+    def human_for(p: Plate, b: int) -> Human:
+        human.new_bite(b + 1, p.image, p.foods)
+        if not replay.answers.get(b + 1):
+            interface.status("thinking", f"Bite {b + 1} of {spec.bites}: let me look at the plate.")
+        return _ReplayingHuman(replay, b + 1, human)
+
+    def wrap(b: int, executor: Executor) -> Executor:
+        return _Announcing(
+            executor, interface, lambda done: replay.replaying_execution(b + 1, done)
+        )
+
+    selector, algorithm = build_method(spec.method)
+    try:
+        return play_plate(
+            pipeline,
+            plate,
+            human_for,
+            selector,
+            algorithm,
+            bites=spec.bites,
+            attempts=spec.attempts,
+            rng_for=spec.rng_for,
+            session=spec.id,
+            on_event=lambda b, e: replay.record(b + 1, e),
+            images=Path(images) if images is not None else None,
+            evidence=spec.evidence and spec.method != "never",
+            wrap_executor=wrap,
+        )
+    finally:
+        if store is not None:
+            store.close()
