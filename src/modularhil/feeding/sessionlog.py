@@ -3,7 +3,8 @@
 One schema serves real sessions and the simulated study alike, so the same analysis
 reads both. A *session* is one participant eating one plate with one method; its
 *events* are the recovery loop's events (each forward pass with confidences, query,
-answer, execution, outcome), written and committed as they happen; *bites* hold the
+answer, execution, outcome), written and committed as they happen (a live session
+also keeps each answer in *received_answers* the moment it arrives); *bites* hold the
 per-bite outcome; *questionnaires* the four Likert answers after each method block
 (NULL in the simulated study, which has no subjective scores).
 """
@@ -56,6 +57,14 @@ CREATE TABLE IF NOT EXISTS bites (
     query_cost REAL NOT NULL,
     reason TEXT,
     PRIMARY KEY (session, bite)
+);
+CREATE TABLE IF NOT EXISTS received_answers (
+    session TEXT NOT NULL REFERENCES sessions(id),
+    question TEXT NOT NULL,
+    module TEXT NOT NULL,
+    answer TEXT NOT NULL,
+    at REAL NOT NULL,
+    PRIMARY KEY (session, question)
 );
 CREATE TABLE IF NOT EXISTS questionnaires (
     study TEXT NOT NULL DEFAULT '',
@@ -152,6 +161,22 @@ class SessionLog:
             "INSERT INTO bites VALUES (?,?,?,?,?,?,?)",
             (session, bite, int(success), queries, executions, float(query_cost), reason),
         )
+
+    def answer_received(self, session: str, question: str, module: str, answer: Any) -> None:
+        """Keep an answer the moment it arrives, before the robot has used it (so a
+        crash in between does not make the person answer again)."""
+        self.db.execute(
+            "INSERT OR REPLACE INTO received_answers VALUES (?,?,?,?,?)",
+            (session, question, module, json.dumps(answer), time.time()),
+        )
+
+    def received_answer(self, session: str, question: str) -> tuple[str, Any] | None:
+        """(module, answer) received for ``question`` of ``session``, if any."""
+        row = self.db.execute(
+            "SELECT module, answer FROM received_answers WHERE session = ? AND question = ?",
+            (session, question),
+        ).fetchone()
+        return None if row is None else (str(row[0]), json.loads(row[1]))
 
     def end_session(self, session: str, status: str = "completed") -> None:
         self.db.execute(

@@ -82,7 +82,8 @@ class InterfaceHuman:
 
     Set :attr:`image` and :attr:`foods` when the plate changes (each bite);
     :attr:`bite` and the question count make question ids (``b2-q3``: bite 2's
-    third question), the same on a resumed run.
+    third question), the same on a resumed run. ``on_answer(question, answer)`` is
+    called the moment a valid answer arrives (the session log keeps it).
     """
 
     def __init__(
@@ -91,8 +92,10 @@ class InterfaceHuman:
         policy: TimeoutPolicy | None = None,
         *,
         sleep: Callable[[float], None] = time.sleep,
+        on_answer: Callable[[Question, dict[str, Any]], None] | None = None,
     ) -> None:
         self.interface = interface
+        self.on_answer = on_answer
         self.policy = policy or TimeoutPolicy()
         self.sleep = sleep
         self.image: np.ndarray | None = None
@@ -125,5 +128,7 @@ class InterfaceHuman:
                 )
                 self.sleep(policy.retry_after_s)
                 continue
+            if self.on_answer is not None:
+                self.on_answer(q, answer)  # kept before anything else can go wrong
             self.interface.status("thinking", "Thank you! Let me think.")
             return answer

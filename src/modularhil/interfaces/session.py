@@ -13,7 +13,9 @@ same forward passes, the *logged* answers instead of asking, the same executions
 the simulated plate) and checks every replayed event against the log; where the log
 ends, it goes on live. A question that was answered is never asked again; a question
 that was open when the process died is asked again; an execution that was under way
-is run again (its outcome was never recorded). If the replay disagrees with the log
+is run again (its outcome was never recorded). An answer is kept the moment it
+arrives (``received_answers``), so one given just before a crash is not asked for
+again either. If the replay disagrees with the log
 (the code or the models changed) it stops with :class:`ResumeError` instead of
 guessing. The feedback store is rebuilt by the same replay, so retrieval sees
 exactly the corrections it saw before.
@@ -37,6 +39,7 @@ from modularhil.feeding.plate import Plate, generate_plate
 from modularhil.feeding.sessionlog import SessionLog
 from modularhil.feeding.study import METHODS, _rng, build_method, plate_seed, play_plate
 from modularhil.interfaces.base import Interface, InterfaceHuman, TimeoutPolicy
+from modularhil.interfaces.questions import Question
 from modularhil.recovery import Executor, Human, NoAnswer, Query
 
 
@@ -189,6 +192,11 @@ class _ReplayingHuman:
     def answer(self, query: Query) -> Any:
         logged = self.replay.next_answer(self.bite)
         if logged is None:
+            qid = self.live.question(query).id
+            received = self.replay.log.received_answer(self.replay.session, qid)
+            if received is not None and received[0] == query.module:
+                self.live.asked += 1  # answered just before the crash: not asked again
+                return received[1]
             return self.live.answer(query)
         if logged["module"] != query.module:
             raise ResumeError(
@@ -318,7 +326,11 @@ def _play(
         feedback=store,
         embedder=CachedEmbedder(FoodEmbedder()),
     )
-    human = InterfaceHuman(interface, spec.policy)
+
+    def keep(q: Question, answer: dict[str, Any]) -> None:
+        log.answer_received(spec.id, q.id, q.module, answer)
+
+    human = InterfaceHuman(interface, spec.policy, on_answer=keep)
     plate = generate_plate(spec.plate, spec.plate_seed)
 
     def human_for(p: Plate, b: int) -> Human:
