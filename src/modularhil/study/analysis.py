@@ -8,6 +8,10 @@ sessions alike. A participant's metric for a plate is (1/B) sum over its B bites
 mean of their plates' values. Means and sds (ddof=1; null for one participant) are
 over participants; a test pairs the participants who did both methods, and its p is
 null when every paired difference is zero (DESIGN.md §3b).
+
+The subjective metrics are the four Likert answers (1-5) a participant gives once per
+method block; :func:`subjective` treats them the same way (an unanswered item, NULL
+in the log, counts for nobody, so n may differ between items).
 """
 
 from __future__ import annotations
@@ -126,3 +130,19 @@ def _block(
                 }
             )
     return result
+
+
+def subjective(
+    rows: Iterable[Mapping[str, Any]], methods: Sequence[str] | None = None
+) -> dict[str, Any]:
+    """``{"methods": {m: {item: {mean, sd, n}}}, "tests": [...]}`` over participants'
+    questionnaire rows (participant, method, the four items; None = not answered).
+    A test pairs the participants who answered the item for both methods."""
+    table: dict[tuple[str, str, str], dict[str, float]] = {}
+    for r in rows:
+        key = (str(r["participant"]), str(r["method"]), "")
+        if key in table:
+            raise ValueError(f"participant {key[0]!r} answered twice for method {key[1]!r}")
+        table[key] = {x: float(r[x]) for x in SUBJECTIVE if r.get(x) is not None}
+    names = list(methods) if methods else sorted({k[1] for k in table})
+    return _block(table, names, SUBJECTIVE, [""])
