@@ -309,4 +309,5 @@ from modularhil import (  # noqa: E402, F401
     cli_experiments,
     cli_feeding,
     cli_session,
+    cli_study,
 )
