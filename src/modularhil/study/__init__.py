@@ -1,5 +1,12 @@
 """Analysis of feeding study sessions (simulated or real): metrics, tests, charts."""
 
-from modularhil.study.analysis import METRICS, SUBJECTIVE, per_plate, summarise, wilcoxon
+from modularhil.study.analysis import (
+    METRICS,
+    SUBJECTIVE,
+    per_plate,
+    subjective,
+    summarise,
+    wilcoxon,
+)
 
-__all__ = ["METRICS", "SUBJECTIVE", "per_plate", "summarise", "wilcoxon"]
+__all__ = ["METRICS", "SUBJECTIVE", "per_plate", "subjective", "summarise", "wilcoxon"]
