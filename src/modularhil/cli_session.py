@@ -108,7 +108,6 @@ def _web(host: str, port: int, token: str | None) -> Any:
         web = WebInterface(host=host, port=port, token=token)
     except (OSError, ValueError, RuntimeError) as e:
         raise fail(f"cannot start the tablet server on {host}:{port}: {e}") from None
-    out.print("Open this on the tablet:")
     out.print(pairing_banner(web.url), highlight=False, markup=False)
     return web
 
