@@ -16,6 +16,14 @@ from modularhil.interfaces.questions import (
     make_question,
     normalise_food,
 )
+from modularhil.interfaces.session import (
+    ResumeError,
+    SessionResult,
+    SessionSpec,
+    load_spec,
+    run_session,
+)
+from modularhil.interfaces.terminal import TerminalInterface
 
 __all__ = [
     "QUESTIONS",
@@ -24,8 +32,14 @@ __all__ = [
     "Interface",
     "InterfaceHuman",
     "Question",
+    "ResumeError",
+    "SessionResult",
+    "SessionSpec",
+    "TerminalInterface",
     "TimeoutPolicy",
+    "load_spec",
     "make_question",
     "normalise_food",
     "parse_questionnaire",
+    "run_session",
 ]
