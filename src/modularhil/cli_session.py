@@ -99,6 +99,15 @@ def _interface(kind: str, host: str, port: int, token: str | None, images: Path)
         raise fail(str(e)) from None
 
 
+def _unavailable() -> tuple[type[Exception], ...]:
+    """Errors of a missing device (microphone, speaker): stop cleanly, resumable."""
+    try:
+        from modularhil.interfaces.voice import VoiceUnavailable
+    except ImportError:  # pragma: no cover - the voice module imports only the stdlib
+        return ()
+    return (VoiceUnavailable,)
+
+
 def _web(host: str, port: int, token: str | None) -> Any:
     try:
         from modularhil.interfaces.web import WebInterface, pairing_banner
@@ -197,6 +206,8 @@ def run_command(
             )
         except ResumeError as e:
             raise fail(str(e)) from None
+        except _unavailable() as e:
+            raise fail(f"{e}; the session is saved: go on with --resume {spec.id}") from None
         except (EOFError, KeyboardInterrupt):
             raise fail(f"stopped; go on with --resume {spec.id}") from None
         finally:

@@ -198,8 +198,9 @@ class MicrophoneSource:
             data = proc.stdout.read()
             rc = proc.wait(timeout=5)
             if rc != 0 and not data:
-                why = proc.stderr.read().decode(errors="replace").strip()
-                raise RuntimeError(f"rec failed (is there a microphone?): {why}")
+                why = proc.stderr.read().decode(errors="replace").strip().splitlines()
+                last = why[-1] if why else f"exit code {rc}"
+                raise VoiceUnavailable(f"rec failed (is there a microphone?): {last}")
             return data or None
         finally:
             if proc.poll() is None:
