@@ -286,7 +286,7 @@
     if (last && last.outcome === "answered") {
       node = panel("Thank you!", last.summary, "good");
     } else if (last && last.outcome === "timeout") {
-      node = panel("Time ran out", "No answer came in time: the robot goes on by itself.");
+      node = panel("Time ran out", "No answer came in time. The line above says what I do next.");
     } else if (last && last.outcome === "withdrawn") {
       node = panel("The question was withdrawn", "Nothing to answer right now.");
     } else {
