@@ -140,51 +140,25 @@ def test_kill_9_then_resume(tmp_path, reference, kill_after, delay):
         assert len(log.questionnaires()) == 1
 
 
-def test_resume_errors_are_clear(tmp_path):
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (["--resume", "nope"], "no session 'nope'"),
+        ([], "give --plate and --method"),
+        (["--plate", "pizza", "--method", "ours"], "unknown plate 'pizza'"),
+        (
+            ["--interface", "fax", "--plate", "savory-salad", "--method", "ours"],
+            "unknown interface 'fax'",
+        ),
+    ],
+)
+def test_bad_command_lines_are_refused_clearly(tmp_path, args, message):
     r = subprocess.run(
-        [*EXE, "feeding", "run", "--resume", "nope", "--db", str(tmp_path / "s.sqlite")],
+        [*EXE, "feeding", "run", *args, "--db", str(tmp_path / "s.sqlite")],
         capture_output=True,
         text=True,
     )
-    assert r.returncode != 0 and "no session 'nope'" in r.stderr + r.stdout
-    r = subprocess.run(
-        [*EXE, "feeding", "run", "--db", str(tmp_path / "s.sqlite")], capture_output=True, text=True
-    )
-    assert r.returncode != 0 and "give --plate and --method" in r.stderr + r.stdout
-    r = subprocess.run(
-        [
-            *EXE,
-            "feeding",
-            "run",
-            "--plate",
-            "pizza",
-            "--method",
-            "ours",
-            "--db",
-            str(tmp_path / "s.sqlite"),
-        ],
-        capture_output=True,
-        text=True,
-    )
-    assert r.returncode != 0 and "unknown plate 'pizza'" in r.stderr + r.stdout
-    r = subprocess.run(
-        [
-            *EXE,
-            "feeding",
-            "run",
-            "--interface",
-            "fax",
-            "--plate",
-            "savory-salad",
-            "--method",
-            "ours",
-            "--db",
-            str(tmp_path / "s.sqlite"),
-        ],
-        capture_output=True,
-        text=True,
-    )
-    assert r.returncode != 0 and "unknown interface 'fax'" in r.stderr + r.stdout
+    assert r.returncode != 0 and message in r.stderr + r.stdout
 
 
 def test_end_of_input_stops_cleanly_and_says_how_to_resume(tmp_path):

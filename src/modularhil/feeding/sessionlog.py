@@ -178,6 +178,18 @@ class SessionLog:
         ).fetchone()
         return None if row is None else (str(row[0]), json.loads(row[1]))
 
+    def bite_outcome(self, session: str, outcome: Mapping[str, Any]) -> None:
+        """:meth:`bite` from one of :func:`~modularhil.feeding.study.play_plate`'s rows."""
+        self.bite(
+            session,
+            int(outcome["bite"]),
+            success=bool(outcome["success"]),
+            queries=int(outcome["queries"]),
+            executions=int(outcome["executions"]),
+            query_cost=float(outcome["query_cost"]),
+            reason=str(outcome["reason"]),
+        )
+
     def end_session(self, session: str, status: str = "completed") -> None:
         self.db.execute(
             "UPDATE sessions SET ended = ?, status = ? WHERE id = ?", (time.time(), status, session)

@@ -366,15 +366,7 @@ class _Session:
                 )
             )
             if log is not None:
-                log.bite(
-                    self.id,
-                    b["bite"],
-                    success=b["success"],
-                    queries=b["queries"],
-                    executions=b["executions"],
-                    query_cost=b["query_cost"],
-                    reason=b["reason"],
-                )
+                log.bite_outcome(self.id, b)
         if log is not None:
             log.end_session(self.id)
         return rows

@@ -242,36 +242,22 @@ def make_question(
             context=parent,
             instructions="Tap one corner of the box, then the opposite corner.",
         )
-    if kind == "skill":
-        box = parent.get("box")
-        shown = crop(plate_image, box) if box is not None else plate_image
-        offset = crop_box(box, plate_image.shape)[:2] if box is not None else (0, 0)
-        return Question(
-            qid,
-            kind,
-            query.module,
-            PROMPTS[kind],
-            tuple(SKILLS),
-            food,
-            output,
-            image=shown,
-            offset=offset,
-            context=parent,
-        )
+    # skill and points show the crop of the current box (the whole plate without one)
     box = parent.get("box")
     shown = crop(plate_image, box) if box is not None else plate_image
-    offset = crop_box(box, plate_image.shape)[:2] if box is not None else (0, 0)
+    x0, y0 = crop_box(box, plate_image.shape)[:2] if box is not None else (0, 0)
     skill = parent.get("skill") or "skewer"
+    points = kind == "points"
     return Question(
         qid,
         kind,
         query.module,
         PROMPTS[kind].format(food=food or "food item"),
-        (),
+        () if points else tuple(SKILLS),
         food,
         output,
         image=shown,
-        offset=(int(offset[0]), int(offset[1])),
-        instructions=POINT_INSTRUCTIONS.get(skill, POINT_INSTRUCTIONS["skewer"]),
+        offset=(int(x0), int(y0)),
+        instructions=POINT_INSTRUCTIONS.get(skill, POINT_INSTRUCTIONS["skewer"]) if points else "",
         context=parent,
     )

@@ -281,15 +281,7 @@ def run_session(
         bites = _play(spec, interface, replay, log, backends, confidences, images, feedback_dir)
         for b in bites:
             if b["bite"] not in recorded:
-                log.bite(
-                    spec.id,
-                    b["bite"],
-                    success=b["success"],
-                    queries=b["queries"],
-                    executions=b["executions"],
-                    query_cost=b["query_cost"],
-                    reason=b["reason"],
-                )
+                log.bite_outcome(spec.id, b)
         log.end_session(spec.id)
 
     scores = None
