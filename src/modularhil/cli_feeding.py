@@ -116,6 +116,7 @@ def study(
     from modularhil.feeding.foods import PLATES
     from modularhil.feeding.sessionlog import SessionLog
     from modularhil.feeding.study import METHOD_LABELS, METHODS, StudyConfig, run_study
+    from modularhil.sqlitefiles import remove_database
     from modularhil.study.analysis import METRICS, summarise
 
     try:
@@ -135,8 +136,7 @@ def study(
     if out_dir is not None:
         out_dir.mkdir(parents=True, exist_ok=True)
         db = out_dir / "sessions.sqlite"
-        for suffix in ("", "-wal", "-shm"):
-            Path(str(db) + suffix).unlink(missing_ok=True)
+        remove_database(db)
         log = SessionLog(db)
     from rich.progress import Progress
 

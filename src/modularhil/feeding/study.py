@@ -41,6 +41,7 @@ from modularhil.feeding.sessionlog import SessionLog
 from modularhil.querying import KnownFailureGuard, QueryingAlgorithm, make_algorithm
 from modularhil.recovery import Executor, Human, Query, RecoveryLoop
 from modularhil.selectors import GraphQuery, ModuleSelector, make_selector
+from modularhil.sqlitefiles import remove_database
 
 METHODS: dict[str, tuple[str, str]] = {
     "ours": ("graph", "quc-wa"),
@@ -140,7 +141,9 @@ def plate_seed(seed: int, participant: int, plate: str) -> int:
     )
 
 
-def _rng(seed: int, participant: int, plate: str, bite: int, stream: int) -> np.random.Generator:
+def bite_rng(
+    seed: int, participant: int, plate: str, bite: int, stream: int
+) -> np.random.Generator:
     ss = np.random.SeedSequence([int(seed), participant, zlib.crc32(plate.encode()), bite, stream])
     return np.random.default_rng(ss)
 
@@ -263,8 +266,7 @@ def run_study(
                 if config.feedback:
                     path = root / "feedback" / f"{profile.id}-{method}.sqlite"
                     path.parent.mkdir(parents=True, exist_ok=True)
-                    for suffix in ("", "-wal", "-shm"):
-                        Path(str(path) + suffix).unlink(missing_ok=True)
+                    remove_database(path)
                     store = FeedbackStore(path)
                 pipeline = BiteAcquisition(
                     shared,
@@ -306,7 +308,7 @@ class _Session:
         return f"{self.study}-{self.profile.id}-{self.method}-{self.plate}"
 
     def rng_for(self, bite: int, stream: int) -> np.random.Generator:
-        return _rng(self.config.seed, self.k, self.plate, bite, stream)
+        return bite_rng(self.config.seed, self.k, self.plate, bite, stream)
 
     def human_for(self, plate: Plate, bite: int) -> Human:
         return SimulatedParticipant(self.profile, plate, self.rng_for(bite, 2))

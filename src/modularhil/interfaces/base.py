@@ -106,10 +106,19 @@ class InterfaceHuman:
     def new_bite(self, bite: int, image: np.ndarray, foods: Sequence[str]) -> None:
         self.bite, self.image, self.foods, self.asked = bite, image, tuple(foods), 0
 
+    @property
+    def next_id(self) -> str:
+        """The id the next question of this bite gets."""
+        return f"b{self.bite}-q{self.asked + 1}"
+
+    def skip(self) -> None:
+        """Count a question answered elsewhere (from a log), so later ids stay put."""
+        self.asked += 1
+
     def question(self, query: Query) -> Question:
         if self.image is None:
             raise RuntimeError("InterfaceHuman: call new_bite() before the first query")
-        return make_question(query, self.image, self.foods, f"b{self.bite}-q{self.asked + 1}")
+        return make_question(query, self.image, self.foods, self.next_id)
 
     def answer(self, query: Query) -> Any:
         q = self.question(query)

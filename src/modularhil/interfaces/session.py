@@ -29,7 +29,7 @@ from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
-from modularhil.events import Event, event_from_dict
+from modularhil.events import Event
 from modularhil.feedback import FeedbackStore
 from modularhil.feeding.confidence import ModuleConfidences
 from modularhil.feeding.embedding import CachedEmbedder, FoodEmbedder
@@ -37,10 +37,11 @@ from modularhil.feeding.foods import PLATES
 from modularhil.feeding.pipeline import Backends, BiteAcquisition
 from modularhil.feeding.plate import Plate, generate_plate
 from modularhil.feeding.sessionlog import SessionLog
-from modularhil.feeding.study import METHODS, _rng, build_method, plate_seed, play_plate
+from modularhil.feeding.study import METHODS, bite_rng, build_method, plate_seed, play_plate
 from modularhil.interfaces.base import Interface, InterfaceHuman, TimeoutPolicy
 from modularhil.interfaces.questions import Question
 from modularhil.recovery import Executor, Human, NoAnswer, Query
+from modularhil.sqlitefiles import remove_database
 
 
 class ResumeError(RuntimeError):
@@ -90,7 +91,7 @@ class SessionSpec:
         return plate_seed(self.seed, 0, self.plate)
 
     def rng_for(self, bite: int, stream: int) -> Any:
-        return _rng(self.seed, 0, self.plate, bite, stream)
+        return bite_rng(self.seed, 0, self.plate, bite, stream)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -122,6 +123,15 @@ def load_spec(log: SessionLog, session: str) -> SessionSpec:
         raise ResumeError(f"session {session!r} was not started by a live run ({e})") from None
 
 
+_COMPARED: dict[str, tuple[str, ...]] = {
+    "query": ("module", "answer"),
+    "unanswered": ("module",),
+    "execution": ("success",),
+    "forward": ("recomputed",),
+}
+"""What a replayed event must share with its logged one (timings never match)."""
+
+
 class _Replay:
     """The logged prefix of each bite: answers to give back, events to check."""
 
@@ -149,20 +159,14 @@ class _Replay:
         self.log.event(self.session, bite, event)
 
     def _check(self, bite: int, k: int, logged: dict[str, Any], event: Event) -> None:
-        want = event_from_dict(logged)
-        same = type(want) is type(event)
-        if same and event.kind == "query":
-            same = (want.module, want.answer) == (event.module, event.answer)  # type: ignore[attr-defined]
-        elif same and event.kind == "unanswered":
-            same = want.module == event.module  # type: ignore[attr-defined]
-        elif same and event.kind == "execution":
-            same = want.success == event.success  # type: ignore[attr-defined]
-        elif same and event.kind == "forward":
-            same = want.recomputed == event.recomputed  # type: ignore[attr-defined]
+        now = event.to_dict()
+        same = logged["type"] == now["type"] and all(
+            logged[f] == now[f] for f in _COMPARED.get(event.kind, ())
+        )
         if not same:
             raise ResumeError(
                 f"session {self.session!r}, bite {bite}, event {k + 1}: the log has "
-                f"{_describe(logged)} but the robot now does {_describe(event.to_dict())}; "
+                f"{_describe(logged)} but the robot now does {_describe(now)}; "
                 "were the code, the models or the calibration changed since it ran?"
             )
 
@@ -192,10 +196,9 @@ class _ReplayingHuman:
     def answer(self, query: Query) -> Any:
         logged = self.replay.next_answer(self.bite)
         if logged is None:
-            qid = self.live.question(query).id
-            received = self.replay.log.received_answer(self.replay.session, qid)
+            received = self.replay.log.received_answer(self.replay.session, self.live.next_id)
             if received is not None and received[0] == query.module:
-                self.live.asked += 1  # answered just before the crash: not asked again
+                self.live.skip()  # answered just before the crash: not asked again
                 return received[1]
             return self.live.answer(query)
         if logged["module"] != query.module:
@@ -203,7 +206,7 @@ class _ReplayingHuman:
                 f"bite {self.bite}: the log answered {logged['module']!r} but the robot now "
                 f"asks about {query.module!r}; were the code or the models changed?"
             )
-        self.live.asked += 1  # keep question ids as they were
+        self.live.skip()  # keep question ids as they were
         if logged["type"] == "unanswered":
             raise NoAnswer(str(logged.get("reason", "timeout")), float(logged["waited_s"]))
         return logged["answer"]
@@ -308,8 +311,7 @@ def _play(
         folder = Path(feedback_dir) if feedback_dir is not None else log.path.parent / "feedback"
         folder.mkdir(parents=True, exist_ok=True)
         path = folder / f"{spec.id}.sqlite"
-        for suffix in ("", "-wal", "-shm"):  # rebuilt by the replay, never trusted
-            Path(str(path) + suffix).unlink(missing_ok=True)
+        remove_database(path)  # rebuilt by the replay, never trusted
         store = FeedbackStore(path)
     pipeline = BiteAcquisition(
         backends,
