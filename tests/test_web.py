@@ -566,6 +566,22 @@ def test_server_sent_events_push_every_change_and_keep_alive(web):
         assert list(stream) == []  # the stream ends when the interface closes
 
 
+def test_accepted_connections_are_tcp_with_nagle_off():
+    """Nagle's algorithm on a reused connection holds each response's body ~40 ms
+    (benchmarks/web.py measures it): every connection the server accepts must have
+    TCP_NODELAY, on the loopback without a token too."""
+    with WebInterface() as web:
+        assert web._sock.proto == socket.IPPROTO_TCP
+        with httpx.Client(base_url=f"http://127.0.0.1:{web.port}") as client:
+            for _ in range(3):  # one keep-alive connection, used again
+                assert client.get("/api/state").status_code == 200
+            connections = list(web._server.server_state.connections)
+            assert len(connections) == 1
+            accepted = connections[0].transport.get_extra_info("socket")
+            assert accepted.proto == socket.IPPROTO_TCP
+            assert accepted.getsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY) != 0
+
+
 def test_close_withdraws_the_question_and_frees_the_port():
     web = WebInterface()
     robot = Asking(web.broker, question("food"))

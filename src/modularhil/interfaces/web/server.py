@@ -357,6 +357,27 @@ def _lan_address() -> str:
             return socket.gethostname()
 
 
+def _listening_socket(host: str, port: int) -> socket.socket:
+    """A bound TCP socket for uvicorn. Made with ``IPPROTO_TCP`` (not protocol 0):
+    asyncio sets TCP_NODELAY only on accepted sockets whose ``proto`` says TCP, and
+    without it Nagle's algorithm holds a response's body (uvicorn writes the headers
+    and the body separately) until the client's delayed ACK, ~40 ms on every request
+    over a reused connection. TCP_NODELAY is set on the listening socket as well
+    (Linux hands it on to the accepted ones)."""
+    family, _, _, _, address = socket.getaddrinfo(
+        host, port, type=socket.SOCK_STREAM, proto=socket.IPPROTO_TCP
+    )[0]
+    sock = socket.socket(family, socket.SOCK_STREAM, socket.IPPROTO_TCP)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        sock.bind(address)
+    except OSError:
+        sock.close()
+        raise
+    return sock
+
+
 class WebInterface:
     """The tablet as an :class:`~modularhil.interfaces.base.Interface`: uvicorn in a
     background thread over a :class:`Broker` the robot's thread blocks on.
@@ -394,14 +415,7 @@ class WebInterface:
         self.token = token
         self.broker = Broker()
         self.app = create_app(self.broker, token, max_body_bytes, keepalive_s=keepalive_s)
-        info = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)[0]
-        sock = socket.socket(info[0], socket.SOCK_STREAM)
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            sock.bind(info[4])
-        except OSError:
-            sock.close()
-            raise
+        sock = _listening_socket(host, port)
         self.port = int(sock.getsockname()[1])
         self._display_host = public_host or (
             _lan_address() if host in ("0.0.0.0", "::", "") else host
