@@ -8,6 +8,8 @@ from importlib import resources
 import pytest
 from typer.testing import CliRunner
 
+from approx import assert_close, differences
+
 from modularhil.cli import app
 from modularhil.feeding.backends.offline import load_offline_backends
 from modularhil.feeding.calibration_data import build_rows, calibration_plates, fit_confidences
@@ -62,9 +64,20 @@ def test_the_shipped_calibration_is_what_the_command_makes(tmp_path):
     shipped = json.loads(
         resources.files("modularhil").joinpath("data", "feeding_calibration.json").read_text()
     )
-    # equal here; across CPUs, BLAS rounding may move a score's second decimal
-    for m, d in shipped.items():
-        for k, v in d["params"].items():
-            got = made[m]["params"][k]
-            assert got == pytest.approx(v, rel=1e-3, abs=1e-6), (m, k)
-    assert ModuleConfidences.load().to_dict() == ModuleConfidences.from_dict(made).to_dict()
+    # BLAS rounding differs across CPUs and may move a score's last decimals, so the
+    # whole calibration (params, directions) is compared with a tolerance
+    assert_close(made, shipped)
+    assert_close(ModuleConfidences.from_dict(made).to_dict(), ModuleConfidences.load().to_dict())
+
+
+def test_the_shipped_calibration_check_tolerates_another_cpus_rounding():
+    """The difference seen on another CPU (skill_parameters, -2.54279535 vs -2.54287669)
+    passes; a real change of an interval does not."""
+    shipped = ModuleConfidences.load().to_dict()
+    other_cpu = json.loads(json.dumps(shipped))
+    params = other_cpu["skill_parameters"]["params"]
+    params["second_interval"][0] *= -2.54287669 / -2.54279535
+    assert ModuleConfidences.from_dict(other_cpu).to_dict() != shipped  # exact equality fails
+    assert_close(ModuleConfidences.from_dict(other_cpu).to_dict(), shipped)
+    params["second_interval"][0] += 0.1
+    assert differences(ModuleConfidences.from_dict(other_cpu).to_dict(), shipped)

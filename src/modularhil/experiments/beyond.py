@@ -17,11 +17,11 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from typing import Any
 
 from modularhil.driver import drive
+from modularhil.pool import process_pool
 from modularhil.querying import make_algorithm
 from modularhil.selectors import GraphQuery, HybridQuery, ModuleSelector, ValueOfInformation
 from modularhil.sim.engine import LogicEpisode, LogicTrial, TrialResult, horizon_for
@@ -108,7 +108,7 @@ def run_beyond(
             if progress is not None:
                 progress(i + 1, len(worlds))
         return rows
-    with ProcessPoolExecutor(workers) as pool:
+    with process_pool(workers) as pool:
         futures = [pool.submit(play_beyond_world, w, trials, seed) for w in worlds]
         for i, f in enumerate(futures):
             rows += f.result()

@@ -11,7 +11,6 @@ import json
 import os
 import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -25,6 +24,7 @@ from modularhil.experiments.grids import FIGURE_NAMES, cells_for
 from modularhil.experiments.report import build_report
 from modularhil.experiments.runner import Progress, run_cells
 from modularhil.experiments.store import summarise, write_atomic_csv, write_atomic_parquet
+from modularhil.pool import process_pool
 
 
 @dataclass(frozen=True)
@@ -96,7 +96,7 @@ def reproduce(
     n = workers or os.cpu_count() or 1
     figures: list[Path] = []
     if n > 1 and len(names) > 1:
-        with ProcessPoolExecutor(max_workers=min(n, len(names))) as pool:
+        with process_pool(min(n, len(names))) as pool:
             jobs = [pool.submit(_draw_one, summary, out, nm, trials) for nm in names]
             for job in jobs:
                 figures += job.result()

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Future, wait
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -20,6 +20,7 @@ import pandas as pd
 from modularhil.experiments.cells import cell_key, play_world
 from modularhil.experiments.methods import Method
 from modularhil.experiments.store import read_cells, write_cell
+from modularhil.pool import process_pool
 from modularhil.sim.generator import WorldSetting
 
 Cell = tuple[WorldSetting, Method]
@@ -100,7 +101,7 @@ def _run_local(
         for w, ms in units:
             finished(w, ms, play_world(*_args(w, ms, trials, seed)))
         return
-    with ProcessPoolExecutor(max_workers=n) as pool:
+    with process_pool(n) as pool:
         pending: dict[Future[list[dict[str, list[Any]]]], tuple[WorldSetting, list[Method]]] = {
             pool.submit(play_world, *_args(w, ms, trials, seed)): (w, ms) for w, ms in units
         }
