@@ -110,6 +110,44 @@ def test_free_text_food_is_forgiven_but_must_be_a_food():
             q.parse(bad)
 
 
+def test_a_food_answer_must_be_on_the_plate_when_the_plate_is_known():
+    q = _question("food_type")
+    assert q.on_plate == plate().foods == ("chicken", "lettuce", "cherry tomato")
+    for known_elsewhere in ("banana", "Bananas", "rice"):
+        with pytest.raises(AnswerError, match="is not on the plate; name a food that is: chicken"):
+            q.parse({"food": known_elsewhere})
+    assert q.parse({"food": "Cherry Tomatoes"})["food"] == "cherry tomato"
+    # the menu unknown: the robot's guesses are the choices, and any known food goes
+    guesses = {"food": "chicken", "ranked": [["chicken", 90.0], ["rice", 5.0]]}
+    unknown = make_question(Query("food_type", 0, 0.3, {}, guesses, 0.0), plate().image, (), "q")
+    assert unknown.choices == ("chicken", "rice") and unknown.on_plate == ()
+    assert unknown.parse({"food": "banana"})["food"] == "banana"
+
+
+def test_the_box_question_still_takes_another_food_when_the_robots_is_not_on_the_plate():
+    query = Query("bounding_box", 0, 0.3, {"food_type": {"food": "banana"}}, None, 0.0)
+    q = make_question(query, plate().image, plate().foods, "q1")
+    assert q.food == "banana" and "banana" not in plate().foods
+    assert q.parse({"box": [10, 10, 60, 60], "food": "lettuce"})["food"] == "lettuce"
+    assert q.parse({"box": [10, 10, 60, 60]})["food"] == "banana"  # as the robot has it
+    with pytest.raises(AnswerError, match="not one of the foods"):
+        q.parse({"box": [10, 10, 60, 60], "food": "rice"})
+
+
+@pytest.mark.parametrize("module", ["food_type", "bounding_box", "skill", "skill_parameters"])
+def test_the_wording_fits_every_interface(module):
+    """The tablet taps, the terminal types, the voice speaks: the shared text does
+    not say how (each interface adds its own line)."""
+    q = _question(module)
+    bad = {"box": [0, 0, 700, 10], "points": [0, 0, 700, 10], "food": "x"}
+    for raw in ({}, bad, {"box": [1, 1, 2, 2]}, {"points": [1, 1, 1, 1]}):
+        try:
+            q.parse(raw)
+        except AnswerError as e:
+            assert "tap" not in str(e).lower(), e
+    assert "tap" not in (q.prompt + " " + q.instructions).lower()
+
+
 def _question(module):
     p = plate()
     food_out = {"food": "chicken", "ranked": [["chicken", 90.0], ["rice", 5.0]]}

@@ -227,6 +227,7 @@ BAD_ANSWERS = [
     ("box", {"box": [100, True, 160, 150]}, 422, "four numbers"),
     ("box", {}, 422, "four numbers"),
     ("food", {"food": "pizza"}, 422, "I don't know the food 'pizza'"),
+    ("food", {"food": "Bananas"}, 422, "'banana' is not on the plate; name a food that is"),
     ("food", {"food": ""}, 422, "name a food"),
     ("food", {"food": 3}, 422, "name a food"),
     ("food", {"food": "x" * 65}, 422, "at most 64"),

@@ -9,11 +9,16 @@ module's corrected output in the pipeline's format (the same shape the simulated
 participant gives), or raises :class:`AnswerError` with a message a person can act
 on. Nothing is changed by a rejected answer.
 
+The wording (prompt, instructions, messages) is the same for every interface, so it
+says what to give, not how (no "tap", no "type"): each interface adds its own line
+on how to answer (the tablet "Tap the first corner", the terminal "Type x1 y1 x2 y2").
+
 =========  =====================  =================================================
 kind       module                 raw answer
 =========  =====================  =================================================
 ``food``   ``food_type``          ``{"food": name}`` (a candidate, or free text that
-                                  names a known food; case and spaces are forgiven)
+                                  names a known food; case and spaces are forgiven;
+                                  on the plate, when the plate's foods are known)
 ``box``    ``bounding_box``       ``{"box": [x1, y1, x2, y2]}``: two opposite
                                   corners in plate-image pixels, any order;
                                   optionally ``"food"`` (a candidate) when the
@@ -46,15 +51,17 @@ KIND_OF_MODULE: dict[str, Kind] = {
 }
 PROMPTS: dict[Kind, str] = {
     "food": "Could you tell me a food item that is on the plate?",
-    "box": "Could you tap two opposite corners of a box around the {food}?",
+    "box": "Could you mark two opposite corners of a box around the {food}?",
     "skill": "For the food item on the plate, what skill should I use?",
-    "points": "Could you tap two points on the {food} to show me how to pick it up?",
+    "points": "Could you mark two points on the {food} to show me how to pick it up?",
 }
-"""The paper's wording (questions 1 and 3 verbatim; 2 and 4 as spoken prompts)."""
+"""The paper's wording (questions 1 and 3 verbatim; 2 and 4 as prompts that fit any
+interface: the tablet taps, the terminal types coordinates)."""
+BOX_INSTRUCTIONS = "Any two opposite corners of the box, in either order."
 POINT_INSTRUCTIONS: dict[str, str] = {
-    "skewer": "Skewering: tap two points that define the longer edge of the food item.",
-    "scoop": "Scooping: tap the start and then the end of the scoop.",
-    "twirl": "Twirling: tap two points around where the fork should twirl the food item.",
+    "skewer": "Skewering: two points that define the longer edge of the food item.",
+    "scoop": "Scooping: the start and then the end of the scoop.",
+    "twirl": "Twirling: two points around where the fork should twirl the food item.",
 }
 MIN_BOX_SIDE_PX = 3.0
 MAX_TEXT = 64
@@ -97,6 +104,9 @@ class Question:
     instructions: str = ""
     context: Mapping[str, Any] = field(default_factory=dict, repr=False, compare=False)
     """The module's inputs' output (the parent's dict) the answer is built on."""
+    on_plate: tuple[str, ...] = ()
+    """The foods on the plate, when known (the menu): a food answer must name one of
+    them. Empty: not known (any known food is accepted)."""
 
     @property
     def guess_text(self) -> str | None:
@@ -147,12 +157,16 @@ class Question:
         if food is None:
             known = ", ".join(self.choices) or ", ".join(FOODS)
             raise AnswerError(f"I don't know the food {text.strip()!r}; try one of: {known}")
+        if self.on_plate and food not in self.on_plate:
+            raise AnswerError(
+                f"{food!r} is not on the plate; name a food that is: {', '.join(self.on_plate)}"
+            )
         return {"food": food, "ranked": [[food, 100.0]]}
 
     def _parse_box(self, raw: Mapping[str, Any]) -> dict[str, Any]:
         x1, y1, x2, y2 = self._coordinates(raw.get("box"), "box")
         if abs(x2 - x1) < MIN_BOX_SIDE_PX or abs(y2 - y1) < MIN_BOX_SIDE_PX:
-            raise AnswerError("that box is too small: tap two opposite corners of the food item")
+            raise AnswerError("that box is too small: mark two opposite corners of the food item")
         food = raw.get("food", self.food)
         if food != self.food and food not in self.choices:
             raise AnswerError(f"{food!r} is not one of the foods: {', '.join(self.choices)}")
@@ -168,7 +182,7 @@ class Question:
     def _parse_points(self, raw: Mapping[str, Any]) -> dict[str, Any]:
         x1, y1, x2, y2 = self._coordinates(raw.get("points"), "points")
         if math.hypot(x2 - x1, y2 - y1) < 1.0:
-            raise AnswerError("tap two different points")
+            raise AnswerError("mark two different points")
         ox, oy = self.offset
         parent = {k: v for k, v in self.context.items() if k not in ("ranked", "retrieved")}
         params = [x1 + ox, y1 + oy, x2 + ox, y2 + oy]
@@ -189,7 +203,7 @@ class Question:
         if size is not None:
             w, h = size
             if not (0 <= x1 <= w and 0 <= x2 <= w and 0 <= y1 <= h and 0 <= y2 <= h):
-                raise AnswerError(f"tap inside the picture ({w} x {h} pixels)")
+                raise AnswerError(f"the {what} must be inside the picture ({w} x {h} pixels)")
         return x1, y1, x2, y2
 
 
@@ -207,7 +221,7 @@ def make_question(
     """The question for ``query`` on this plate. ``plate_foods``: the foods the person
     may name (the plate's menu, as the study staff know it): the food question's
     choices (the robot's top-5 when the menu is not known). Free text may name any
-    known food."""
+    known food that is on the plate (any known food when the menu is not known)."""
     kind = KIND_OF_MODULE.get(query.module)
     if kind is None:
         raise ValueError(f"no question for module {query.module!r}")
@@ -224,6 +238,7 @@ def make_question(
             output.get("food"),
             output,
             image=plate_image,
+            on_plate=tuple(plate_foods),
         )
     parent_name = {"box": "food_type", "skill": "bounding_box", "points": "skill"}[kind]
     parent = dict(query.inputs.get(parent_name) or {})
@@ -240,7 +255,7 @@ def make_question(
             output,
             image=plate_image,
             context=parent,
-            instructions="Tap one corner of the box, then the opposite corner.",
+            instructions=BOX_INSTRUCTIONS,
         )
     # skill and points show the crop of the current box (the whole plate without one)
     box = parent.get("box")

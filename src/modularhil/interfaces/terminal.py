@@ -1,9 +1,11 @@
 """A terminal interface for development: the same four questions as the tablet.
 
-Choices are numbered (type the number, or a food name for the food question);
-boxes and points are typed as four numbers ``x1 y1 x2 y2`` in the pixels of the
-picture, which is written as a PNG to look at (``images``). A bad answer gets the
-reason and the question again. Every question starts with a line
+Food and skill choices are numbered (type the number, or a food name for the food
+question); boxes and points are typed as four numbers ``x1 y1 x2 y2`` in the pixels
+of the picture, which is written as a PNG to look at (``images``). A box is for the
+robot's food unless a food's name follows the numbers (``100 90 150 140 lettuce``),
+the way to say the robot's food is not the one boxed. A bad answer gets the reason
+and the question again. Every question starts with a line
 ``? [b1-q2] ...`` and every prompt ends with ``answer> `` (or ``score> ``), so a
 program can drive it too (the resume tests do).
 """
@@ -19,7 +21,7 @@ from typing import IO, Any
 from modularhil.feeding.png import write_png
 from modularhil.interfaces.base import Status
 from modularhil.interfaces.questionnaire import ANCHORS, QUESTIONS
-from modularhil.interfaces.questions import AnswerError, Question
+from modularhil.interfaces.questions import AnswerError, Question, normalise_food
 
 
 class TerminalInterface:
@@ -79,13 +81,19 @@ class TerminalInterface:
             self._say(f"  {self._picture(question)}")
         if question.instructions:
             self._say(f"  {question.instructions}")
-        for k, choice in enumerate(question.choices, 1):
-            self._say(f"  {k}) {choice}")
-        if question.kind == "food":
-            self._say("  Type a number, or the name of a food.")
-        elif question.kind in ("box", "points"):
+        if question.kind in ("food", "skill"):  # numbered: a number chooses
+            for k, choice in enumerate(question.choices, 1):
+                self._say(f"  {k}) {choice}")
+            self._say(f"  Type a number, or the name of a {question.kind}.")
+        else:  # box, points: coordinates; a box's foods by name, not numbered
             what = "two opposite corners" if question.kind == "box" else "two points"
-            self._say(f"  Type {what} as x1 y1 x2 y2.")
+            self._say(
+                f"  Type the {what} as x1 y1 x2 y2, in picture pixels (0 0 is the top-left corner)."
+            )
+            others = [f for f in question.choices if f != question.food]
+            if question.kind == "box" and others:
+                which = f"Not the {question.food}?" if question.food else "Which food?"
+                self._say(f"  {which} Put the food's name after the numbers: {', '.join(others)}.")
         while True:
             text = self._read("answer> ", deadline)
             try:
@@ -103,11 +111,23 @@ class TerminalInterface:
                     raise AnswerError(f"choose a number from 1 to {len(question.choices)}")
                 return {key: question.choices[k - 1]}
             return {key: text}
+        words = text.replace(",", " ").split()
         try:
-            values = [float(v) for v in text.replace(",", " ").split()]
+            values = [float(v) for v in words[:4]]
         except ValueError:
-            raise AnswerError("type four numbers: x1 y1 x2 y2") from None
-        return {question.kind: values}
+            values = []
+        rest = " ".join(words[4:])
+        if len(values) != 4 or (rest and question.kind != "box"):
+            raise AnswerError("type four numbers: x1 y1 x2 y2")
+        if not rest:
+            return {question.kind: values}
+        food = rest if rest in question.choices else normalise_food(rest)
+        if food is None:
+            raise AnswerError(
+                f"I don't know the food {rest!r}; after the numbers, type one of: "
+                + ", ".join(question.choices)
+            )
+        return {"box": values, "food": food}
 
     def status(self, state: Status, detail: str = "") -> None:
         self._say(f"[{state}] {detail}".rstrip())
