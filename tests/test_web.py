@@ -613,6 +613,25 @@ def test_pairing_banner_prints_the_url_and_a_qr_code():
     assert len(qr) > 10 and len({len(line) for line in qr}) == 1  # a square block
 
 
+@pytest.mark.parametrize(
+    "host", ["127.0.0.1", "localhost", "[::1]", "127.0.0.2"], ids=lambda h: h.strip("[]")
+)
+def test_a_loopback_url_gets_no_qr_code_but_the_way_to_serve_on_the_network(host):
+    """A tablet that scans a loopback URL would reach itself, not the robot."""
+    url = f"http://{host}:8765/"
+    text = pairing_banner(url)
+    assert f"  {url}\n" in text and "only this computer" in text
+    assert "█" not in text and "▀" not in text and "▄" not in text and "scan" not in text
+    assert "--host 0.0.0.0" in text
+    assert len(text.strip().splitlines()) == 3
+
+
+def test_the_web_interfaces_own_loopback_url_gets_no_qr_code():
+    with WebInterface() as web:
+        text = pairing_banner(web.url)
+    assert web.url in text and "█" not in text and "--host 0.0.0.0" in text
+
+
 def test_state_carries_what_the_page_needs(broker):
     broker.set_status("thinking", "  Looking   at the plate.  ")
     state = broker.state()

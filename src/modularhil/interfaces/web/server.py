@@ -39,7 +39,7 @@ import time
 from collections.abc import AsyncIterator, Awaitable, Callable, Mapping, MutableMapping
 from pathlib import Path
 from typing import Any
-from urllib.parse import quote
+from urllib.parse import quote, urlsplit
 
 from fastapi import FastAPI, Request
 from fastapi.responses import HTMLResponse, JSONResponse, Response, StreamingResponse
@@ -336,8 +336,24 @@ def create_app(
     return app
 
 
-def pairing_banner(url: str) -> str:
-    """The URL and a QR code of it, as text for the terminal (the CLI prints it)."""
+NETWORK_HINT = (
+    "To use a tablet, serve on the network: --host 0.0.0.0 "
+    "(a pairing token is made, and the link is shown as a QR code)."
+)
+
+
+def pairing_banner(url: str, network_hint: str = NETWORK_HINT) -> str:
+    """The URL and a QR code of it, as text for the terminal (the CLI prints it).
+
+    A loopback URL (127.0.0.1, localhost, ::1) opens on this computer only: a tablet
+    that scans it would reach itself. Then there is no code, just the URL and
+    ``network_hint`` (how to serve on the network instead)."""
+    host = urlsplit(url).hostname or ""
+    if is_loopback(host):
+        return (
+            f"Open this page in a browser on this computer (only this computer can reach it):\n"
+            f"  {url}\n{network_hint}\n"
+        )
     import segno
 
     qr = segno.make(url, error="m")
