@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -26,7 +26,12 @@ from modularhil.experiments.methods import ALGORITHM_LABELS, SELECTOR_LABELS, Me
 from modularhil.sim.generator import STRUCTURES, WorldSetting
 
 SUPPORTED, PARTLY, NOT, UNTESTED = "supported", "partly supported", "not supported", "not tested"
+TIMING_TIE = "within timing noise"
 Verdict = tuple[str, str]
+
+TIMING_MARGIN = 1.25
+"""A Computation Time comparison counts only when one time is at least this many times
+the other; closer than that, it is a tie that load on the machine alone can reverse."""
 
 
 def W(**kw: Any) -> WorldSetting:
@@ -44,13 +49,25 @@ def A(name: str) -> Method:
 SELS = ("never", "topo", "confidence", "brute-force", "binary-tree", "graph")
 ALGS = ("execute-first", "query-then-execute", "quc", "quc-wa", "query-for-all")
 NS = FIGURES["num-modules"].values
+TIMING_WORLD = W(modules=100)
+TIMING_CELLS = tuple(
+    (TIMING_WORLD, m)
+    for m in (
+        *(A(a) for a in ("execute-first", "query-then-execute", "quc", "quc-wa")),
+        *(S(s) for s in ("confidence", "brute-force")),
+    )
+)
+"""The cells whose Computation Time a claim compares (S("graph") is A("quc-wa"))."""
 
 
 class Numbers:
     """Summary statistics by (world, method), with sampling error for Task Cost."""
 
-    def __init__(self, summary: Summary) -> None:
+    def __init__(
+        self, summary: Summary, timing: Mapping[tuple[Any, ...], float] | None = None
+    ) -> None:
         self.s = summary
+        self.timing = dict(timing or {})
 
     def row(self, w: WorldSetting, m: Method) -> dict[str, Any]:
         r = self.s.get(w, m)
@@ -60,6 +77,15 @@ class Numbers:
 
     def med(self, w: WorldSetting, m: Method, metric: str) -> float:
         return float(self.row(w, m)[f"{metric}_median"])
+
+    def time_ms(self, w: WorldSetting, m: Method) -> float:
+        """Computation Time per trial in ms: the repeated measurement where there is one
+        (:func:`~modularhil.experiments.timing.repeated_timing`), else the grid's median."""
+        self.row(w, m)  # KeyError when the cell was not run
+        key = Summary.key(w, m)
+        if key in self.timing:
+            return 1e3 * self.timing[key]
+        return 1e3 * self.med(w, m, "computation_time_s")
 
     def task(self, w: WorldSetting, m: Method) -> float:
         return float(self.row(w, m)["task_cost_mean"])
@@ -87,6 +113,25 @@ def _verdict(ok: Iterable[bool]) -> str:
     if all(flags):
         return SUPPORTED
     return PARTLY if any(flags) else NOT
+
+
+def _slower(a: float, b: float) -> bool | None:
+    """Whether time ``a`` is clearly above ``b`` (True), clearly below (False), or within
+    :data:`TIMING_MARGIN` of it (None: a tie, which load alone could reverse)."""
+    if a >= TIMING_MARGIN * b:
+        return True
+    if b >= TIMING_MARGIN * a:
+        return False
+    return None
+
+
+def _timing_verdict(results: Iterable[bool | None]) -> str:
+    rs = list(results)
+    if all(r is None for r in rs):
+        return TIMING_TIE
+    if all(rs):
+        return SUPPORTED
+    return NOT if not any(rs) else PARTLY
 
 
 def _fmt(x: float) -> str:
@@ -118,23 +163,19 @@ def invariant_in_n(
 
 
 def quc_wa_slowest(n: Numbers) -> Verdict:
-    w = W(modules=100)
-    t = {a: 1e3 * n.med(w, A(a), "computation_time_s") for a in ALGS}
-    others = [a for a in ALGS if a not in ("quc-wa", "query-for-all")]
-    ok = all(t["quc-wa"] >= t[a] for a in others)
-    ev = "N = 100, median ms: " + ", ".join(f"{ALGORITHM_LABELS[a]} {t[a]:.3f}" for a in ALGS)
-    return (SUPPORTED if ok else NOT), ev
+    others = ("execute-first", "query-then-execute", "quc")
+    t = {a: n.time_ms(TIMING_WORLD, A(a)) for a in (*others, "quc-wa")}
+    verdict = _timing_verdict(_slower(t["quc-wa"], t[a]) for a in others)
+    ev = "N = 100, ms per trial: " + ", ".join(f"{ALGORITHM_LABELS[a]} {v:.4f}" for a, v in t.items())
+    return verdict, ev
 
 
 def confidence_most_scalable(n: Numbers) -> Verdict:
-    w = W(modules=100)
-    t = {
-        s: 1e3 * n.med(w, S(s), "computation_time_s")
-        for s in ("confidence", "brute-force", "graph")
-    }
-    ok = t["confidence"] <= min(t.values())
-    return (SUPPORTED if ok else NOT), "N = 100, median ms: " + ", ".join(
-        f"{SELECTOR_LABELS[s]} {v:.3f}" for s, v in t.items()
+    others = ("brute-force", "graph")
+    t = {s: n.time_ms(TIMING_WORLD, S(s)) for s in ("confidence", *others)}
+    verdict = _timing_verdict(_slower(t[s], t["confidence"]) for s in others)
+    return verdict, "N = 100, ms per trial: " + ", ".join(
+        f"{SELECTOR_LABELS[s]} {v:.4f}" for s, v in t.items()
     )
 
 
@@ -424,6 +465,8 @@ class Claim:
     check: Callable[[Numbers], Verdict]
     why_not: str = ""
     figure: str = ""
+    timing: bool = False
+    """The check compares Computation Times (see :data:`TIMING_MARGIN`)."""
 
 
 SEL_MAIN = [S(s) for s in ("confidence", "brute-force", "binary-tree", "graph")]
@@ -456,6 +499,7 @@ CLAIMS: tuple[Claim, ...] = (
         "holds; in the reference the cost prediction was a separate, slower step. Query-For-All "
         "is by far the slowest here because it makes the most selector calls.",
         "num-modules",
+        timing=True,
     ),
     Claim(
         "Number of modules N",
@@ -465,6 +509,7 @@ CLAIMS: tuple[Claim, ...] = (
         "All three of our selectors are O(N) closed forms (DESIGN.md §6); ConfidenceQuery is still "
         "the cheapest but the gap is microseconds, not the reference's orders of magnitude.",
         "num-modules",
+        timing=True,
     ),
     Claim(
         "Number of modules N",
@@ -712,10 +757,24 @@ These are settled in DESIGN.md §3-§4; they explain most differences from the p
 """
 
 
+TIMING_NOTE = (
+    f"per-trial medians are minima over repeated replays of the compared cells "
+    f"(one run's median moves several-fold under load); times within "
+    f"{TIMING_MARGIN:g}x of each other count as ties"
+)
+
+
 def build_report(
-    summary: Summary, trials: int, seed: int, wall_s: float | None, figures: list[str]
+    summary: Summary,
+    trials: int,
+    seed: int,
+    wall_s: float | None,
+    figures: list[str],
+    timing: Mapping[tuple[Any, ...], float] | None = None,
 ) -> str:
-    n = Numbers(summary)
+    """The report; ``timing`` holds repeated Computation Time measurements
+    (:func:`~modularhil.experiments.timing.repeated_timing`) for the timing claims."""
+    n = Numbers(summary, timing)
     lines = [
         "# Reproduction of the synthetic study",
         "",
@@ -740,6 +799,8 @@ def build_report(
         counts[verdict] = counts.get(verdict, 0) + 1
         lines.append(f"- **{verdict}** — {c.text}")
         lines.append(f"  - ours: {evidence}")
+        if c.timing:
+            lines.append(f"  - timing-dependent: {TIMING_NOTE}")
         if verdict != SUPPORTED and c.why_not:
             lines.append(f"  - why: {c.why_not}")
     lines += ["", "## Tally", ""]

@@ -21,9 +21,10 @@ from modularhil.experiments.beyond import BeyondGrid, run_beyond
 from modularhil.experiments.beyond_figure import beyond_section, draw_beyond
 from modularhil.experiments.figures import Summary, draw_all
 from modularhil.experiments.grids import FIGURE_NAMES, cells_for
-from modularhil.experiments.report import build_report
+from modularhil.experiments.report import TIMING_CELLS, build_report
 from modularhil.experiments.runner import Progress, run_cells
 from modularhil.experiments.store import summarise, write_atomic_csv, write_atomic_parquet
+from modularhil.experiments.timing import repeated_timing
 from modularhil.pool import process_pool
 
 
@@ -103,7 +104,10 @@ def reproduce(
     else:
         figures = draw_all(summary, out, names, trials)
     report = out / "report.md"
-    text = build_report(Summary(summary), trials, seed, wall, list(names))
+    summ = Summary(summary)
+    timed = [c for c in TIMING_CELLS if summ.get(*c) is not None]
+    timing = repeated_timing(timed, trials, seed) if timed else None
+    text = build_report(summ, trials, seed, wall, list(names), timing)
     if beyond if beyond is not None else only is None:
         rows = _beyond_rows(out, trials, seed, workers)
         figures += draw_beyond(rows, out)
