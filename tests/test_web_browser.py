@@ -137,6 +137,22 @@ def small_targets(page: Page) -> list[str]:
     return small
 
 
+def on_screen(page: Page, selector: str) -> None:
+    """``selector`` is wholly inside the viewport, the page not scrolled: visible
+    without scrolling."""
+    assert page.evaluate("window.scrollY") == 0
+    viewport = page.viewport_size
+    bb = page.locator(selector).bounding_box()
+    assert viewport is not None and bb is not None
+    inside = (
+        bb["x"] >= 0
+        and bb["y"] >= 0
+        and bb["x"] + bb["width"] <= viewport["width"]
+        and bb["y"] + bb["height"] <= viewport["height"]
+    )
+    assert inside, f"{selector} at {bb} is not inside the {viewport} viewport"
+
+
 def test_a_robot_session_answered_by_tapping_the_page(browser: Browser, web: WebInterface):
     plate = generate_plate("savory-salad", 1)
     pipeline = BiteAcquisition(fake_backends(), fake_confidences())
@@ -357,7 +373,18 @@ def test_small_and_portrait_screens_fit_and_work(
     wait_image(page)
     no_horizontal_scroll(page)
     assert small_targets(page) == []
+    # every food, the typed answer and its Send are on the screen, no scrolling needed
+    for food in plate.foods:
+        on_screen(page, f"button[data-food='{food}']")
+    on_screen(page, "#food-text")
+    on_screen(page, "#food-send")
+    page.screenshot(path=str(SCREENS / f"{name}-food-viewport.png"))  # what is on the screen
     shot(page, f"{name}-food")
+    page.fill("#food-text", "Bananas")  # a food, but not one on this plate
+    page.click("#food-send")
+    error = page.locator("[data-screen=food] [data-role=error]")
+    expect(error).to_contain_text("'banana' is not on the plate")
+    assert robot.is_alive()
     page.click("button[data-food='cherry tomato']")
     assert robot.result()["food"] == "cherry tomato"
 

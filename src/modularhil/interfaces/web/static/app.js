@@ -408,12 +408,19 @@
     const col = el("div", { class: "figure-col" }, fig);
     layout.append(col);
     const result = { img: img, overlay: overlay, w: w, h: h, scale: 1, onfit: null };
+    const pointing = q.kind === "box" || q.kind === "points";
     result.fit = function () {
       const wide = window.matchMedia("(min-width: 900px) and (min-aspect-ratio: 1/1)").matches;
       const availW = Math.max(120, col.clientWidth);
       const top = col.getBoundingClientRect().top + window.scrollY;
-      const reserve = wide ? 28 : 200; // the page's bottom padding; room for buttons
-      const availH = Math.max(220, window.innerHeight - top - reserve);
+      // Beside the picture (wide screens) only the page's bottom padding. Below it, a
+      // picture to tap on keeps its room (Confirm may be a scroll away); a picture only
+      // to look at (food, skill) gives way to the controls, so every choice and the
+      // typed food's Send fit on the screen without scrolling.
+      const controls = layout.querySelector(".controls");
+      const below = controls ? controls.offsetHeight + 44 : 200; // + the gap and padding
+      const reserve = wide ? 28 : pointing ? 200 : below;
+      const availH = Math.max(pointing ? 220 : 160, window.innerHeight - top - reserve);
       const scale = Math.min(availW / w, availH / h);
       result.scale = scale;
       img.style.width = Math.floor(w * scale) + "px";
@@ -425,7 +432,7 @@
 
   function foodControls(q, controls, err, answer) {
     controls.append(el("p", { class: "hint", text: "Tap the food item:" }));
-    const grid = el("div", { class: "choices" });
+    const grid = el("div", { class: "choices foods" });
     for (const food of q.choices) {
       grid.append(
         el("button", {
