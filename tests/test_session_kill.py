@@ -143,7 +143,7 @@ def test_kill_9_then_resume(tmp_path, reference, kill_after, delay):
 @pytest.mark.parametrize(
     "args,message",
     [
-        (["--resume", "nope"], "no session 'nope'"),
+        (["--resume", "nope"], "nothing to resume"),
         ([], "give --plate and --method"),
         (["--plate", "pizza", "--method", "ours"], "unknown plate 'pizza'"),
         (

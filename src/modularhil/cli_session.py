@@ -121,8 +121,14 @@ def _web(host: str, port: int, token: str | None) -> Any:
     return web
 
 
+def _tally(bites: list[dict[str, Any]]) -> str:
+    got = sum(bool(b["success"]) for b in bites)
+    asked = sum(int(b["queries"]) for b in bites)
+    return f"{got} of {len(bites)} bites acquired, {asked} questions"
+
+
 def run_command(
-    interface: str,
+    interface: str | None,
     plate: str | None,
     method: str | None,
     participant: str,
@@ -146,13 +152,48 @@ def run_command(
     weights: Path | None,
     calibration: Path | None,
 ) -> None:
+    """Everything is checked before anything is written: a refused run leaves no file."""
     _need_feeding_extra()
     from modularhil.feeding.sessionlog import SessionLog
-    from modularhil.interfaces.session import ResumeError, SessionSpec, load_spec, run_session
+    from modularhil.interfaces.session import (
+        ResumeError,
+        SessionSpec,
+        load_spec,
+        run_session,
+        session_state,
+    )
 
-    if interface not in INTERFACES:
+    if interface is not None and interface not in INTERFACES:
         raise fail(f"unknown interface {interface!r} (choose from {', '.join(INTERFACES)})")
+    if resume is None:
+        if plate is None or method is None:
+            raise fail("give --plate and --method (or --resume SESSION)")
+        sid = session or f"{participant}-{method}-{plate}-{time.strftime('%Y%m%d-%H%M%S')}"
+        try:
+            spec = SessionSpec(
+                id=sid,
+                participant=participant,
+                plate=plate,
+                method=method,
+                interface=interface or "terminal",
+                seed=seed,
+                bites=bites,
+                attempts=attempts,
+                heterogeneity=heterogeneity,
+                evidence=evidence,
+                feedback=feedback,
+                questionnaire=questionnaire,
+                timeout_s=timeout,
+                on_timeout=on_timeout,
+                retry_after_s=retry_after,
+            )
+        except ValueError as e:
+            raise fail(str(e)) from None
+    elif not db.is_file():
+        raise fail(f"no session log {db}: nothing to resume (give the log with --db)")
+    backends, confidences = _backends(weights), _confidences(calibration)
     log = SessionLog(db)
+    left = "bites"
     try:
         if resume is not None:
             try:
@@ -164,35 +205,23 @@ def run_command(
                     f"session {resume!r} is {spec.method} on {spec.plate}: drop --plate and "
                     "--method when resuming"
                 )
-        else:
-            if plate is None or method is None:
-                raise fail("give --plate and --method (or --resume SESSION)")
-            sid = session or f"{participant}-{method}-{plate}-{time.strftime('%Y%m%d-%H%M%S')}"
-            try:
-                spec = SessionSpec(
-                    id=sid,
-                    participant=participant,
-                    plate=plate,
-                    method=method,
-                    interface=interface,
-                    seed=seed,
-                    bites=bites,
-                    attempts=attempts,
-                    heterogeneity=heterogeneity,
-                    evidence=evidence,
-                    feedback=feedback,
-                    questionnaire=questionnaire,
-                    timeout_s=timeout,
-                    on_timeout=on_timeout,
-                    retry_after_s=retry_after,
+            left = session_state(log, spec)
+            if left == "nothing":
+                out.print(
+                    f"session {spec.id} had already finished ({spec.method} on {spec.plate}): "
+                    f"{_tally(log.session_bites(spec.id))}; nothing left to do",
+                    highlight=False,
                 )
-            except ValueError as e:
-                raise fail(str(e)) from None
-        backends, confidences = _backends(weights), _confidences(calibration)
+                return
+        kind = interface or spec.interface
         pictures = images or db.parent / "images" / spec.id
-        ui = _interface(interface, host, port, token, pictures)
+        ui = _interface(kind, host, port, token, pictures)
         verb = "resuming" if resume else "session"
         out.print(f"{verb} {spec.id}: {spec.method} on {spec.plate}, log {db}", highlight=False)
+        if resume and kind != spec.interface:
+            out.print(f"(recorded with {spec.interface}; answering by {kind})", highlight=False)
+        if resume and left == "questionnaire":
+            out.print("(every bite is done: only the questionnaire is left)", highlight=False)
         out.print(f"(if it stops, go on with --resume {spec.id})", highlight=False)
         try:
             result = run_session(
@@ -214,20 +243,23 @@ def run_command(
             ui.close()
     finally:
         log.close()
-    got = sum(b["success"] for b in result.bites)
-    asked = sum(b["queries"] for b in result.bites)
-    out.print(
-        f"done: {got} of {len(result.bites)} bites acquired, {asked} questions"
-        + (f" ({result.replayed_events} events replayed from the log)" if resume else ""),
-        highlight=False,
-    )
+    replayed = f" ({result.replayed_events} events replayed from the log)" if resume else ""
+    if result.finished_before:
+        done = "questionnaire recorded" if result.questionnaire is not None else "done"
+        out.print(f"{done}; session {spec.id}: {_tally(result.bites)}", highlight=False)
+    else:
+        out.print(f"done: {_tally(result.bites)}{replayed}", highlight=False)
 
 
 @feeding_app.command("run")
 def feeding_run(
     interface: Annotated[
-        str, typer.Option(help="How the person answers: web (tablet), voice or terminal.")
-    ] = "terminal",
+        str | None,
+        typer.Option(
+            help="How the person answers: web (tablet), voice or terminal (default: terminal; "
+            "with --resume, the interface the session was recorded with)."
+        ),
+    ] = None,
     plate: PlateOpt = None,
     method: MethodOpt = None,
     participant: ParticipantOpt = "P01",

@@ -4,7 +4,8 @@ Every claim of the appendix's "Key takeaways" and "Recommendations" (and the mai
 text's summaries of Fig. 4) is a :class:`Claim` with a check that reads our summary
 statistics and returns a verdict with the numbers behind it. Where our numbers do
 not support a claim, the report says why (often one of the reference code's
-defects, DESIGN.md §4, or a point where we follow the paper's figures).
+defects, docs/semantics.md#reference-defects, or a point where we follow the paper's
+figures, docs/semantics.md#text-and-figures).
 """
 
 from __future__ import annotations
@@ -84,7 +85,7 @@ class Numbers:
         self.row(w, m)  # KeyError when the cell was not run
         key = Summary.key(w, m)
         if key in self.timing:
-            return 1e3 * self.timing[key]
+            return 1e3 * float(self.timing[key])
         return 1e3 * self.med(w, m, "computation_time_s")
 
     def task(self, w: WorldSetting, m: Method) -> float:
@@ -506,7 +507,8 @@ CLAIMS: tuple[Claim, ...] = (
         "Recommendation: BruteForce, GraphQuery or ConfidenceQuery, the latter "
         "being the most scalable to large module graphs.",
         confidence_most_scalable,
-        "All three of our selectors are O(N) closed forms (DESIGN.md §6); ConfidenceQuery is still "
+        "All three of our selectors are O(N) closed forms (docs/semantics.md#selectors); "
+        "ConfidenceQuery is still "
         "the cheapest but the gap is microseconds, not the reference's orders of magnitude.",
         "num-modules",
         timing=True,
@@ -644,7 +646,8 @@ CLAIMS: tuple[Claim, ...] = (
         "BinaryTreeQuery has the highest Query Cost; BruteForce and GraphQuery lower.",
         binary_tree_highest_query_cost,
         "The reference's BinaryTreeQuery did not rebuild its tree from the current confidences "
-        "(DESIGN.md §4), so it kept choosing stale modules; ours is rebuilt at every call and "
+        "(docs/semantics.md#reference-defects), so it kept choosing stale modules; "
+        "ours is rebuilt at every call and "
         "picks the same low-confidence modules as BruteForce.",
         "query-cost",
     ),
@@ -681,7 +684,8 @@ CLAIMS: tuple[Claim, ...] = (
         "Expert confidence",
         "BinaryTreeQuery under-queries regardless of c_expert, leading to high Task Cost.",
         binary_tree_underqueries,
-        "Again the reference's stale tree (DESIGN.md §4); rebuilt every call it queries like BruteForce.",
+        "Again the reference's stale tree (docs/semantics.md#reference-defects); "
+        "rebuilt every call it queries like BruteForce.",
         "expert",
     ),
     Claim(
@@ -733,7 +737,8 @@ CLAIMS: tuple[Claim, ...] = (
 SEMANTICS_NOTES = """\
 ## How our semantics differ from the reference code
 
-These are settled in DESIGN.md §3-§4; they explain most differences from the paper's curves.
+These are settled in modularhil's docs/semantics.md#text-and-figures and
+docs/semantics.md#reference-defects; they explain most differences from the paper's curves.
 
 - **BinaryTreeQuery** is rebuilt from the current confidences at every call (the reference cached its
   tree or ordered modules by name), so it no longer keeps returning stale choices.

@@ -246,6 +246,16 @@ class SessionLog:
             out.setdefault(int(bite), []).append(json.loads(data))
         return out
 
+    def session_bites(self, session: str) -> list[dict[str, Any]]:
+        """The recorded per-bite outcomes of ``session``, by bite."""
+        cur = self.db.execute(
+            "SELECT bite, success, queries, executions, query_cost, reason FROM bites "
+            "WHERE session = ? ORDER BY bite",
+            (session,),
+        )
+        cols = [c[0] for c in cur.description]
+        return [dict(zip(cols, row, strict=True)) for row in cur]
+
     def bite_numbers(self, session: str) -> set[int]:
         """The bites of ``session`` whose outcome is recorded."""
         return {

@@ -109,6 +109,9 @@ class SessionResult:
     questionnaire: dict[str, int] | None
     replayed_events: int
     """Events taken from the log instead of being lived again (0 for a new session)."""
+    finished_before: bool = False
+    """The session's bites had all been played before this run (a resume that had at
+    most the questionnaire left); ``bites`` then come from the log."""
 
 
 def load_spec(log: SessionLog, session: str) -> SessionSpec:
@@ -279,7 +282,7 @@ def run_session(
     replay = _Replay(log, spec.id, logged)
     finished = existing is not None and existing["status"] == "completed"
 
-    bites: list[dict[str, Any]] = []
+    bites: list[dict[str, Any]] = log.session_bites(spec.id) if finished else []
     if not finished:
         bites = _play(spec, interface, replay, log, backends, confidences, images, feedback_dir)
         for b in bites:
@@ -293,7 +296,18 @@ def run_session(
         scores = interface.questionnaire(questionnaire_label, None)
         log.questionnaire(spec.participant, spec.method, scores, study=spec.study)
     interface.status("done", "All done. Thank you!")
-    return SessionResult(spec, bites, scores, replay.replayed)
+    return SessionResult(spec, bites, scores, replay.replayed, finished_before=finished)
+
+
+def session_state(log: SessionLog, spec: SessionSpec) -> str:
+    """What is left of a logged session: ``"bites"`` (bites to play), ``"questionnaire"``
+    (only the questionnaire) or ``"nothing"`` (finished)."""
+    row = log.session(spec.id)
+    if row is None or row["status"] != "completed":
+        return "bites"
+    if spec.questionnaire and not log.has_questionnaire(spec.participant, spec.method, spec.study):
+        return "questionnaire"
+    return "nothing"
 
 
 def _play(

@@ -1,0 +1,103 @@
+"""``feeding run`` at its edges: refused runs write nothing, finished sessions say so,
+a questionnaire-only resume reports the session's bites, and --resume answers through
+the interface the session was recorded with."""
+
+from __future__ import annotations
+
+import pytest
+from session_players import Crash, ScriptedPerson
+from typer.testing import CliRunner
+
+import modularhil.cli_session as cli_session
+from modularhil.cli import app
+from modularhil.feeding.sessionlog import SessionLog
+from modularhil.interfaces.session import SessionSpec
+
+NEVER = ["feeding", "run", "--plate", "savory-salad", "--method", "never", "--bites", "2"]
+
+
+def run(*args, input=None):
+    return CliRunner().invoke(app, list(args), input=input)
+
+
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (["--plate", "pizza", "--method", "ours"], "unknown plate 'pizza'"),
+        (["--plate", "savory-salad", "--method", "sometimes"], "unknown method 'sometimes'"),
+        (["--plate", "savory-salad", "--method", "ours", "--interface", "fax"], "unknown interface"),
+        (["--resume", "nope"], "nothing to resume"),
+        (["--plate", "savory-salad", "--method", "ours", "--bites", "0"], "bites and attempts"),
+    ],
+)
+def test_a_refused_run_creates_no_database(tmp_path, args, message):
+    db = tmp_path / "new" / "s.sqlite"
+    r = run("feeding", "run", *args, "--db", str(db))
+    assert r.exit_code != 0 and message in r.output, r.output
+    assert not db.exists() and not db.parent.exists()
+
+
+def test_resume_of_an_unknown_id_leaves_the_log_alone(tmp_path):
+    db = tmp_path / "s.sqlite"
+    r = run(*NEVER, "--session", "A", "--db", str(db), input="4\n" * 4)
+    assert r.exit_code == 0, r.output
+    before = db.read_bytes()
+    r = run("feeding", "run", "--resume", "B", "--db", str(db))
+    assert r.exit_code != 0 and "no session 'B'" in r.output
+    with SessionLog(db) as log:
+        assert [s["id"] for s in log.sessions()] == ["A"]
+    assert len(db.read_bytes()) == len(before)
+
+
+def test_resuming_a_finished_session_says_so_and_asks_nothing(tmp_path):
+    db = tmp_path / "s.sqlite"
+    first = run(*NEVER, "--session", "A", "--db", str(db), input="4\n" * 4)
+    assert first.exit_code == 0, first.output
+    done = first.output.strip().splitlines()[-1]
+    assert done.startswith("done: ") and "of 2 bites acquired, 0 questions" in done
+    # the web interface would start a server: a finished session must not get that far
+    again = run("feeding", "run", "--resume", "A", "--interface", "web", "--db", str(db))
+    assert again.exit_code == 0, again.output
+    last = again.output.strip().splitlines()[-1]
+    assert last.startswith("session A had already finished") and "nothing left to do" in last
+    assert done.removeprefix("done: ") in last and "0 of 0" not in again.output
+    assert "http://" not in again.output
+
+
+def test_a_questionnaire_only_resume_reports_the_sessions_bites(tmp_path):
+    db = tmp_path / "s.sqlite"
+    first = run(*NEVER, "--session", "Q", "--db", str(db), input="")  # EOF at the questionnaire
+    assert first.exit_code != 0 and "--resume Q" in first.output, first.output
+    with SessionLog(db) as log:
+        assert len(log.session_bites("Q")) == 2 and not log.questionnaires()
+    again = run("feeding", "run", "--resume", "Q", "--db", str(db), input="4\n" * 4)
+    assert again.exit_code == 0, again.output
+    assert "only the questionnaire is left" in again.output
+    last = again.output.strip().splitlines()[-1]
+    assert last.startswith("questionnaire recorded; session Q: ") and "of 2 bites" in last
+    with SessionLog(db) as log:
+        assert len(log.questionnaires()) == 1
+
+
+def test_resume_answers_through_the_recorded_interface(tmp_path, monkeypatch):
+    db = tmp_path / "s.sqlite"
+    kinds: list[str] = []
+
+    def interface(kind, host, port, token, images):
+        kinds.append(kind)
+        spec = SessionSpec(id="W", participant="P01", plate="savory-salad", method="always",
+                           bites=1)
+        return ScriptedPerson(spec, crash_at_ask=1 if len(kinds) == 1 else None)
+
+    monkeypatch.setattr(cli_session, "_interface", interface)
+    always = ["feeding", "run", "--plate", "savory-salad", "--method", "always", "--bites", "1"]
+    with pytest.raises(Crash):
+        CliRunner().invoke(
+            app, [*always, "--interface", "web", "--session", "W", "--db", str(db)],
+            catch_exceptions=False,
+        )
+    r = run("feeding", "run", "--resume", "W", "--db", str(db))
+    assert r.exit_code == 0, r.output
+    assert kinds == ["web", "web"]
+    r = run("feeding", "run", "--resume", "W", "--interface", "terminal", "--db", str(db))
+    assert r.exit_code == 0 and "had already finished" in r.output
