@@ -101,3 +101,29 @@ def test_resume_answers_through_the_recorded_interface(tmp_path, monkeypatch):
     assert kinds == ["web", "web"]
     r = run("feeding", "run", "--resume", "W", "--interface", "terminal", "--db", str(db))
     assert r.exit_code == 0 and "had already finished" in r.output
+
+
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["feeding", "study", "--participants", "1"],
+        ["feeding", "demo"],
+        ["feeding", "calibrate"],
+        ["feeding", "train"],
+        ["feeding", "run", "--plate", "savory-salad", "--method", "ours"],
+        ["serve", "--plate", "savory-salad", "--method", "ours"],
+    ],
+)
+def test_a_negative_seed_is_one_clear_line(tmp_path, command):
+    import subprocess
+    import sys
+
+    out = tmp_path / "out"
+    r = subprocess.run(
+        [sys.executable, "-m", "modularhil", *command, "--seed", "-1"],
+        capture_output=True, text=True, cwd=tmp_path, timeout=120,
+    )
+    text = r.stdout + r.stderr
+    assert r.returncode != 0 and "Traceback" not in text
+    assert "--seed" in text and len(text.strip().splitlines()) == 1, text
+    assert list(tmp_path.iterdir()) == [] and not out.exists()

@@ -11,7 +11,7 @@ from typing import Annotated, Any
 import typer
 
 from modularhil.cli import app, fail, out
-from modularhil.cli_options import JsonOpt
+from modularhil.cli_options import JsonOpt, SeedOpt
 
 feeding_app = typer.Typer(
     help="Robot-assisted bite acquisition on the simulated plate world: the simulated "
@@ -23,7 +23,6 @@ app.add_typer(feeding_app, name="feeding")
 PlatesOpt = Annotated[
     str, typer.Option(help="Comma-separated plates (savory-salad, thanksgiving, mixed-salad, ...).")
 ]
-SeedOpt = Annotated[int, typer.Option(help="Seed: the same seed gives the same numbers.")]
 WeightsOpt = Annotated[
     Path | None, typer.Option(help="Offline model weights (.npz); default: the shipped ones.")
 ]

@@ -12,13 +12,13 @@ import typer
 from modularhil.cli import app, fail, out
 from modularhil.cli_feeding import (
     CalibrationOpt,
-    SeedOpt,
     WeightsOpt,
     _backends,
     _confidences,
     _need_feeding_extra,
     feeding_app,
 )
+from modularhil.cli_options import SeedOpt
 
 INTERFACES = ("web", "voice", "terminal")
 
