@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/belief.py [--trials 6] [--particles 2048] [--sample 6]
 
-For every N (counting the state, as in DESIGN.md) this plays ``--trials`` synthetic
+For every N (counting the state: docs/semantics.md#state-source) this plays ``--trials`` synthetic
 episodes (``--structure``, default all-AND; confidences (0.8, 0.3), 3 low modules, c_expert 1.0 for half the
 trials and 0.8 for the rest; 2N steps, each a query with probability 0.6 -- half the
 trials biased to late modules, whose answers constrain whole upstream cones -- or an

@@ -7,7 +7,8 @@ Measures, in one run:
 1. the whole paper grid (every figure's cells, ``--trials`` trials each) with the
    fast engine on all cores, from an empty output folder: wall time, trials/s;
 2. the reference's c_expert sweep (nine sizes x four c_expert x six selectors x 100
-   trials, QUC-WA), against the 19 min 16 s DESIGN.md §5 records for the reference;
+   trials, QUC-WA), against the reference's recorded 19 min 16 s
+   (docs/semantics.md#reference-timings-and-targets);
 3. per-trial time of the batched engine (the whole grid in one process), of the
    one-episode-at-a-time engine and of the straightforward loop (the core's
    RecoveryLoop over a LogicWorld, every trial sampled afresh for every method), the
@@ -116,7 +117,10 @@ def main() -> None:
     print(f"{'whole paper grid: wall time (s)':<52}{grid_s:>14.1f}")
     print(f"{'whole paper grid: trials per second':<52}{grid_rows / grid_s:>14,.0f}")
     print(f"{'c_expert sweep (216 cells x 100): wall time (s)':<52}{sweep_s:>14.1f}")
-    print(f"{'c_expert sweep: reference time (s, DESIGN.md §5)':<52}{REFERENCE_SWEEP_S:>14.0f}")
+    print(
+        f"{'c_expert sweep: reference time (s)':<52}{REFERENCE_SWEEP_S:>14.0f}"
+        "  (docs/semantics.md#reference-timings-and-targets)"
+    )
     print(
         f"{'c_expert sweep: speed-up over the reference':<52}{REFERENCE_SWEEP_S / sweep_s:>13.0f}x"
     )

@@ -6,11 +6,11 @@ For every N and every selector this builds the paper-like view (all-AND, 3 modul
 confidence 0.1 and the rest at 1.0, q = 0.32, c_expert = 1, low positions seeded by N)
 and times ``select`` of our fast selector and of the reference in
 ``tests/reference_selectors.py`` (plain loops and explicit networkx graphs), in the
-same run. N counts the implicit ``state`` source as in DESIGN.md (N = 10: 9
+same run. N counts the implicit ``state`` source (docs/semantics.md#state-source; N = 10: 9
 queryable modules), so the view has N - 1 modules. The reference is timed on a few
 calls only (GraphQuery's takes a fraction of a second per call at N = 100). MIP's
 reference is the brute-force one, and MIP's own time is the SCIP solve (two solves per
-call); MIP is excluded from the 50 µs target (DESIGN.md §6).
+call); MIP is excluded from the 50 µs target (docs/semantics.md#reference-timings-and-targets).
 """
 
 from __future__ import annotations
@@ -116,7 +116,10 @@ def main(argv: list[str] | None = None) -> int:
         f"view: all-AND, {LOW_COUNT} modules at c = {C_LOW} (positions seeded by N), the rest "
         f"at {C_HIGH}, q = {Q}, c_expert = 1"
     )
-    print("N counts the implicit state source (DESIGN.md): N - 1 queryable modules per view")
+    print(
+        "N counts the implicit state source (docs/semantics.md#state-source): "
+        "N - 1 queryable modules per view"
+    )
     print(
         f"ours: median of batches of {BATCH} calls, {args.repeats} calls (MIP: {MIP_CALLS}); "
         f"reference: {REFERENCE_MIN_CALLS}-{REFERENCE_MAX_CALLS} calls (~{REFERENCE_BUDGET_S} s) "
@@ -157,7 +160,8 @@ def main(argv: list[str] | None = None) -> int:
         print()
 
     print(
-        f"Target (DESIGN.md §6): every selector except MIP <= {TARGET_US:.0f} µs per call "
+        f"Target (docs/semantics.md#reference-timings-and-targets): every selector except MIP "
+        f"<= {TARGET_US:.0f} µs per call "
         f"at N = {TARGET_N}"
     )
     all_pass = True

@@ -1,4 +1,4 @@
-"""Evidence from playing the synthetic world (DESIGN.md §3 semantics), for the belief
+"""Evidence from playing the synthetic world (docs/semantics.md#synthetic-world), for the belief
 tests and benchmarks/belief.py: the answers and executions a robot would observe."""
 
 from __future__ import annotations

@@ -17,7 +17,7 @@ def random_graph(
     q: float = 0.32,
     expert: float = 1.0,
 ) -> ModuleGraph:
-    """All-AND/all-OR random DAG as in DESIGN.md §3 (``n_total`` counts the state)."""
+    """All-AND/all-OR random DAG as in docs/semantics.md#random-graphs (``n_total`` counts the state)."""
     n = n_total - 1
     names = [f"M{i}" for i in range(1, n + 1)]
     parents: list[list[str]] = []

@@ -1,6 +1,6 @@
 """Slow, obviously-correct reference implementations of the seven module selectors.
 
-Each follows DESIGN.md §3 literally, the straightforward way: plain Python loops and
+Each follows docs/semantics.md#selectors literally, the straightforward way: plain Python loops and
 ``math.prod`` for the proxy objectives, explicit networkx graphs for BinaryTreeQuery
 and GraphQuery. None of them uses the closed forms of ``modularhil.selectors``; the
 property tests in ``test_selectors_reference.py`` check that the fast selectors return
@@ -44,7 +44,7 @@ def earliest_best(scores: dict[int, float]) -> int | None:
 
 
 # --------------------------------------------------------------------------------------
-# Proxy objectives (DESIGN.md §3 "Proxy objectives"), plain loops
+# Proxy objectives (docs/semantics.md#proxy-objectives), plain loops
 # --------------------------------------------------------------------------------------
 
 

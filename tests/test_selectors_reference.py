@@ -1,6 +1,6 @@
 """The fast selectors return exactly what the slow reference implementations return.
 
-The references (``reference_selectors.py``) follow DESIGN.md §3 literally: plain loops
+The references (``reference_selectors.py``) follow docs/semantics.md#selectors literally: plain loops
 for the proxy objectives, explicit networkx graphs for BinaryTreeQuery and GraphQuery.
 Random views come from two independent generators: Hypothesis strategies (which
 shrink a failure to a small input) and a seeded numpy loop (an explicit case count).
@@ -471,7 +471,7 @@ def test_references_cover_every_cli_name() -> None:
 
 
 # --------------------------------------------------------------------------------------
-# The appendix's worked example (DESIGN.md §3)
+# The appendix's worked example (docs/semantics.md#worked-example)
 # --------------------------------------------------------------------------------------
 
 LOW = 4  # N = 10 in the paper counts the state: 9 queryable modules, M_f at index 4

@@ -3,7 +3,7 @@
 An answer replaces a module's output until something upstream changes: every new
 answer for a module (whatever its value) invalidates the cached answers of all of
 its descendants, which return to their own output and prior confidence and may be
-asked again (DESIGN.md §3).
+asked again (docs/semantics.md#answer-cache).
 """
 
 from __future__ import annotations

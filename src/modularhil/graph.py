@@ -8,7 +8,7 @@ carries its calibrated confidence, the cost of asking a person about it (a numbe
 or a function of time and query history), and the confidence of the person's
 answer (``expert_confidence``).
 
-Topological order (DESIGN.md §3): breadth-first from ``state`` with a FIFO queue;
+Topological order (docs/semantics.md#topological-order): breadth-first from ``state``, FIFO queue;
 a module is appended when its last parent has been placed; children are visited in
 the order the modules were given. Every tie between equally good modules goes to
 the one earliest in this order.
@@ -303,7 +303,7 @@ class ModuleGraph:
         answers: Mapping[str, bool] | None = None,
         state: bool = True,
     ) -> dict[str, bool]:
-        """Forward pass of the Boolean logic-gate world (DESIGN.md §3).
+        """Forward pass of the Boolean logic-gate world (docs/semantics.md#synthetic-world).
 
         A correct module outputs its gate applied to its parents' outputs, a faulty
         one outputs False, and an answered module outputs its (cached) answer.

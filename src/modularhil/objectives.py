@@ -1,4 +1,4 @@
-"""Proxy objectives and the reward estimate r_hat (paper Eqs. 2-4, DESIGN.md §3).
+"""Proxy objectives and the reward estimate r_hat (Eqs. 2-4, docs/semantics.md#proxy-objectives).
 
 The selectors cannot know which modules are faulty, so they minimise proxies of the
 one-step objective ``w * query cost + (1 - w) * (1 - r)``. With w = 0.5 the argmin is

@@ -1,7 +1,7 @@
 """What a robot observes during an episode, and its likelihood under the logic-gate world.
 
-The world model (DESIGN.md §3): every non-state module i is faulty independently
-with probability 1 - c_i, fixed for the episode; ``state`` is True; a correct module
+The world model (docs/semantics.md#synthetic-world): every non-state module i is faulty
+independently with probability 1 - c_i, fixed for the episode; ``state`` is True; a correct module
 outputs its gate of its parents' current outputs, a faulty one False; an answered
 module outputs its cached answer. An expert answer for m is the gate of m's parents'
 outputs at that moment, flipped with probability 1 - c_expert(m).

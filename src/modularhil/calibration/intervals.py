@@ -4,7 +4,7 @@ Intervals", "Calibrated Confidence Scores").
 From a module's calibration data: the top-choice scores give I_top = [mu* - sigma*,
 mu* + sigma*]; the second-choice scores (label modules) or the failure scores
 (detectors, variance-based modules) give I_second = [mu+ - sigma+, mu+ + sigma+];
-sigma is the population standard deviation (DESIGN.md §3b). A raw score c* is
+sigma is the population standard deviation (docs/semantics.md#interval-rule). A raw score c* is
 calibrated to 0 if it lies outside I_top or inside I_second, else to 1. The rule
 reads the same whichever way the score points; ``direction`` matters for the
 normalised confidence of the heterogeneity study: c*/c_max (higher is better) or

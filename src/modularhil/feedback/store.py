@@ -333,7 +333,8 @@ def retrieval_distribution(
     retrieved: Any, similarity: float, candidates: Sequence[Any]
 ) -> dict[Any, float]:
     """The retrieved output gets probability = similarity (the paper's "proportional",
-    constant 1; DESIGN.md §3b); the remaining mass is spread evenly over the others.
+    constant 1; docs/semantics.md#retrieval); the remaining mass is spread evenly over
+    the others.
     A retrieved output outside ``candidates`` joins them."""
     p = float(min(max(similarity, 0.0), 1.0))
     cands = list(dict.fromkeys(candidates))

@@ -36,7 +36,7 @@ def variance_score(variance: float) -> float:
     Variance is heavy-tailed: on the raw values, mean - sd of the failures' variances
     falls below zero, so the failure interval swallows the success interval and the
     interval rule would never call M4 confident. The rule on log-variance is the same
-    rule on a monotone transform (ours, not the paper's; DESIGN.md §3b).
+    rule on a monotone transform (ours, not the paper's; docs/semantics.md#interval-rule).
     """
     return math.log10(max(float(variance), 1e-12))
 

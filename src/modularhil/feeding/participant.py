@@ -1,7 +1,8 @@
 """Simulated study participants: answer the four query types as a person would.
 
-A person sees the plate in front of them and the robot's current state (DESIGN.md
-§3b): asked for a food, they name one that is on the plate (the robot's own choice
+A person sees the plate in front of them and the robot's current state
+(docs/semantics.md#what-a-person-answers). Asked for a food, they name one that is
+on the plate (the robot's own choice
 if it is there, else one they pick); asked for a box, they tap two corners around an
 item of the food the robot is after (or, if that food is not on the plate, of a food
 they choose, and say which); asked for a skill, they name the right one for the item

@@ -16,7 +16,7 @@ module                 output (a dict; each adds its key to its parent's)
 A person's answer replaces a module's output the same way (the loop caches it and
 re-runs what is downstream). An answer for the box may name another food than M1's
 (when M1's food is not on the plate): the box's ``food`` is then the person's, and
-it counts as a correction of M1 (DESIGN.md §3b).
+it counts as a correction of M1 (docs/semantics.md#what-a-person-answers).
 
 Feedback (the paper's retrieval-augmented M1 and M3): with a
 :class:`~modularhil.feedback.FeedbackStore`, M1 looks up the plate image and M3 the

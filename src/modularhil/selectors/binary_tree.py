@@ -5,8 +5,8 @@ q_i and a right (autonomous) edge costs (1 - c_i) times the product of the earli
 autonomous confidences on the path, so the autonomous edges of a path telescope to
 1 - prod(c). With exactly one query per root-to-leaf path, the path that queries
 module i costs q_i + 1 - prod_{j != i} c_j. The tree is rebuilt from the current
-confidences at every call (the reference code cached it: DESIGN.md §4), which is
-why this closed form is evaluated afresh each time.
+confidences at every call (the reference code cached it: docs/semantics.md#reference-defects),
+which is why this closed form is evaluated afresh each time.
 """
 
 from __future__ import annotations

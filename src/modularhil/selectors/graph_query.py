@@ -3,7 +3,7 @@
 Layer j of the graph (modules in topological order) offers two edges: autonomous,
 costing the uncertainty 1 - c_j, and query, costing eps * q_j; query edges exist for
 every module, answered ones included (with c_expert < 1 re-asking can pay off).
-As in the paper's figures (DESIGN.md §3), one query is forced: there is one graph
+As in the paper's figures (docs/semantics.md#graphquery), one query is forced: there is one graph
 copy per module i not yet asked, without i's autonomous edge, and the cheapest copy
 wins. Its cost is eps*q_i + sum_{j != i} min(1 - c_j, eps*q_j), so the copies differ
 only by max(0, eps*q_i - (1 - c_i)). The selector returns the first query edge on

@@ -1,4 +1,4 @@
-"""Random module graphs and trials of the synthetic study (DESIGN.md §3).
+"""Random module graphs and trials of the synthetic study (docs/semantics.md#random-graphs).
 
 A :class:`WorldSetting` holds what defines the synthetic world of one cell (number
 of modules N counting the state, redundancy structure, confidences, number of low

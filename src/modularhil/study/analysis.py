@@ -7,7 +7,7 @@ sessions alike. A participant's metric for a plate is (1/B) sum over its B bites
 (appendix "User Study Metrics"); over several plates, the participant's value is the
 mean of their plates' values. Means and sds (ddof=1; null for one participant) are
 over participants; a test pairs the participants who did both methods, and its p is
-null when every paired difference is zero (DESIGN.md §3b).
+null when every paired difference is zero (docs/semantics.md#study-json).
 
 The subjective metrics are the four Likert answers (1-5) a participant gives once per
 method block; :func:`subjective` treats them the same way (an unanswered item, NULL
