@@ -359,3 +359,34 @@ def test_report_on_a_real_simulated_study(tmp_path):
     assert (g["questionnaires"], g["answered_questionnaires"]) == (4, 0)
     assert g["subjective"]["methods"]["ours"]["satisfaction"]["n"] == 0
     assert g["charts"] == {"objective": "objective.png"}
+
+
+def test_rerunning_into_the_same_folder_removes_the_files_of_groups_that_are_gone(tmp_path):
+    db = tmp_path / "all.sqlite"
+    two = {k: v for k, v in BITES.items() if k[0] in ("P1", "P2")}
+    with SessionLog(db) as log:
+        log_sessions(log, BITES, ANSWERS, "lab")
+        log_sessions(log, two, {}, "pilot")
+    out = tmp_path / "out"
+    study_report(db, out)
+    assert (out / "objective-pilot.png").exists() and (out / "objective-pilot.pdf").exists()
+    mine = out / "notes.txt"  # not the report's: never touched
+    mine.write_text("keep me")
+    db.unlink()
+    make_db(db)  # the pilot is gone: one study left, so its charts lose the suffix
+    summary = study_report(db, out)
+    assert list(summary["groups"]) == ["lab"]
+    left = {p.name for p in out.iterdir()}
+    assert not {n for n in left if "pilot" in n or "-lab" in n}, left
+    assert {"objective.png", "objective.pdf", "subjective.png", "notes.txt"} <= left
+    assert mine.read_text() == "keep me"
+
+
+def test_a_tampered_summary_never_removes_files_outside_the_folder(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    victim = tmp_path / "victim.csv"
+    victim.write_text("x")
+    (out / "summary.json").write_text(json.dumps({"files": {"x": "../victim.csv"}}))
+    study_report(make_db(tmp_path / "lab.sqlite"), out)
+    assert victim.exists()

@@ -236,6 +236,7 @@ def study_report(db_path: str | Path, out_dir: str | Path) -> dict[str, Any]:
     groups, warnings = load_groups(db_path)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    before = _files_of(out / "summary.json")
     summary: dict[str, Any] = {
         "db": str(db_path),
         "out": str(out),
@@ -263,7 +264,29 @@ def study_report(db_path: str | Path, out_dir: str | Path) -> dict[str, Any]:
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     (out / "report.md").write_text(_markdown(summary))
+    for stale in before - _written(summary):  # groups that are gone since the last run
+        (out / stale).unlink(missing_ok=True)
     return summary
+
+
+def _written(summary: Mapping[str, Any]) -> set[str]:
+    """The file names a report wrote (charts with their PDF twins)."""
+    names = {str(f) for f in summary.get("files", {}).values()}
+    for g in summary.get("groups", {}).values():
+        for chart in g.get("charts", {}).values():
+            names |= {str(chart), str(Path(str(chart)).with_suffix(".pdf"))}
+    return names
+
+
+def _files_of(previous: Path) -> set[str]:
+    """What an earlier report in the same folder wrote, read from its summary.json: only
+    plain file names are trusted, so nothing outside the folder is ever removed."""
+    try:
+        summary = json.loads(previous.read_text(encoding="utf-8"))
+        names = _written(summary)
+    except (OSError, ValueError, AttributeError, TypeError):
+        return set()
+    return {n for n in names if n and Path(n).name == n and n not in (".", "..")}
 
 
 def _charts(out: Path, name: str, result: Mapping[str, Any], single: bool) -> dict[str, str]:
