@@ -87,9 +87,7 @@ class TerminalInterface:
             self._say(f"  Type a number, or the name of a {question.kind}.")
         else:  # box, points: coordinates; a box's foods by name, not numbered
             what = "two opposite corners" if question.kind == "box" else "two points"
-            self._say(
-                f"  Type the {what} as x1 y1 x2 y2, in picture pixels (0 0 is the top-left corner)."
-            )
+            self._say(f"  Type the {what} as x1 y1 x2 y2, in picture pixels (0 0 is the top left).")
             others = [f for f in question.choices if f != question.food]
             if question.kind == "box" and others:
                 which = f"Not the {question.food}?" if question.food else "Which food?"
