@@ -211,5 +211,6 @@ def test_simulate_is_deterministic_and_validates():
         ["--expert", "1.5"],
     ):
         r = runner.invoke(app, ["simulate", *bad])
-        assert r.exit_code == 1, bad
+        assert r.exit_code in (1, 2), bad  # 2: refused while parsing the command line
+        assert r.output.startswith("error:") and len(r.output.strip().splitlines()) == 1
     assert runner.invoke(app, ["simulate", "--help"]).exit_code == 0

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import inspect
 import json
 import math
 import sys
+from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any
@@ -12,13 +14,17 @@ from typing import Annotated, Any
 import numpy as np
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
+from typer.core import TyperGroup
 
 from modularhil.cli_options import (
+    MAX_TRIALS,
     AlgorithmOpt,
     EpsOpt,
     JsonOpt,
     LambdaOpt,
+    SeedOpt,
     SelectorOpt,
     TauOpt,
 )
@@ -43,18 +49,77 @@ from modularhil.selectors import SELECTORS, GraphQuery, ModuleSelector, make_sel
 from modularhil.sim.logic_world import LogicWorld
 from modularhil.view import SelectionView
 
+_CLICK_ERROR: type[Exception] = next(
+    c for c in typer.BadParameter.__mro__ if c.__name__ == "ClickException"
+)
+"""Click's base class of the errors it shows to the user (bad options, usage)."""
+
+
+class OneLineErrors(TyperGroup):
+    """The root command group: a command-line usage error (an unknown option, a value
+    out of range) is one line ``error: ...`` on stderr, exit code 2, like every other
+    error of the command line (which exit with 1)."""
+
+    def main(
+        self,
+        args: Sequence[str] | None = None,
+        prog_name: str | None = None,
+        complete_var: str | None = None,
+        standalone_mode: bool = True,
+        windows_expand_args: bool = True,
+        **extra: Any,
+    ) -> Any:
+        _whole_first_paragraphs(self)
+        inner = (args, prog_name, complete_var, False, windows_expand_args)
+        if not standalone_mode:
+            return super().main(*inner, **extra)
+        try:
+            code = super().main(*inner, **extra)
+        except _CLICK_ERROR as e:
+            code = getattr(e, "exit_code", 2)
+            if type(e).__name__ == "NoArgsIsHelpError":  # no arguments: the help page
+                e.show()  # type: ignore[attr-defined]
+                sys.exit(code)
+            message = e.format_message()  # type: ignore[attr-defined]
+            ctx = getattr(e, "ctx", None)
+            if ctx is not None:
+                message += f" (see '{ctx.command_path} --help')"
+            fail(message)
+            sys.exit(code)
+        except typer.Abort:
+            fail("aborted")
+            sys.exit(1)
+        sys.exit(code if isinstance(code, int) else 0)
+
+
+def _whole_first_paragraphs(group: Any) -> None:
+    """Command lists show each command's whole first paragraph, wrapped (not cut
+    off at the terminal width with "...")."""
+    for cmd in getattr(group, "commands", {}).values():
+        if not cmd.short_help and cmd.help:
+            first = inspect.cleandoc(cmd.help).split("\n\n")[0]
+            cmd.short_help = " ".join(first.split())
+        _whole_first_paragraphs(cmd)
+
+
 app = typer.Typer(
+    cls=OneLineErrors,
     help="Human-in-the-loop failure recovery for modular robot policies.",
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     add_completion=False,
+    # Plain help pages: boolean flags show as flags (no "<bool>"), and help text is
+    # wrapped to the terminal as paragraphs. Every sub-command and sub-app inherits it.
+    rich_markup_mode=None,
 )
 out = Console(soft_wrap=True)
 err = Console(stderr=True)
 
 
 def fail(message: str) -> typer.Exit:
-    err.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+    """Print ``error: message`` (one line, taken literally) and return the exit to raise."""
+    message = " ".join(str(message).split())
+    err.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
     return typer.Exit(code=1)
 
 
@@ -64,6 +129,56 @@ def load_or_fail(path: Path) -> ModuleGraph:
         return load_graph(path)
     except GraphError as e:
         raise fail(str(e)) from None
+
+
+def output_file(path: Path, option: str) -> Path:
+    """Make ``path`` ready to be written: missing parent folders are created; an
+    existing folder in its place, or a parent that cannot be made, is one error line."""
+    if path.is_dir():
+        raise fail(f"{option} {path}: is a folder, not a file")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise fail(f"{option} {path}: cannot create its folder ({e.strerror or e})") from None
+    if not path.parent.is_dir():
+        raise fail(f"{option} {path}: {path.parent} is not a folder")
+    return path
+
+
+def output_folder(path: Path, option: str) -> Path:
+    """Make the folder ``path`` (and missing parents), or fail with one line."""
+    if path.exists() and not path.is_dir():
+        raise fail(f"{option} {path}: exists and is not a folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise fail(f"{option} {path}: cannot create the folder ({e.strerror or e})") from None
+    return path
+
+
+def open_events(path: Path) -> JsonlEventWriter:
+    """A JSON Lines event writer on ``path`` (parent folders created), or one error line."""
+    output_file(path, "--events")
+    try:
+        return JsonlEventWriter(path)
+    except OSError as e:
+        raise fail(f"--events {path}: cannot write ({e.strerror or e})") from None
+
+
+def progress_bar() -> Any:
+    """A progress bar on stderr (never on stdout, which may carry --json), removed
+    when done; nothing at all when stderr is not a terminal (a log file stays clean)."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+
+    return Progress(
+        "[progress.description]{task.description}",
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=err,
+        transient=True,
+        disable=not err.is_terminal,
+    )
 
 
 def _selector(name: str, eps: float) -> ModuleSelector:
@@ -104,7 +219,7 @@ def select(
         typer.Option(help="Comma-separated modules already answered (confidence -> expert)."),
     ] = "",
     eps: EpsOpt = 1.0,
-    t: Annotated[int, typer.Option(help="Timestep at which query costs are evaluated.")] = 0,
+    t: Annotated[int, typer.Option(min=0, help="Timestep at which query costs are evaluated.")] = 0,
     as_json: JsonOpt = False,
 ) -> None:
     """Which module would be asked now, and the objective values behind the choice."""
@@ -198,31 +313,39 @@ def demo(
     tau: TauOpt = 0.5,
     lam: LambdaOpt = 1.0,
     eps: EpsOpt = 1.0,
-    seed: Annotated[int, typer.Option(help="Seed of the episode (and of the comparison).")] = 0,
+    seed: SeedOpt = 0,
     trials: Annotated[
-        int, typer.Option(help="Episodes per selector in the comparison table (0: skip).")
+        int,
+        typer.Option(
+            min=0,
+            max=MAX_TRIALS,
+            help="Episodes per selector in the comparison table (0: skip; the episode "
+            "seeds are --seed, --seed + 1, ...).",
+        ),
     ] = 100,
     events: Annotated[
-        Path | None, typer.Option(help="Also write the episode's events to this JSON Lines file.")
+        Path | None,
+        typer.Option(
+            help="Also write the episode's events to this JSON Lines file (missing "
+            "folders are created)."
+        ),
     ] = None,
 ) -> None:
     """Run the recovery loop on a Boolean logic-gate world and show what it did.
 
     Module correctness is drawn from the confidences, the simulated person answers
     each query with the module's correct output, and an execution succeeds when
-    the action is True. Then every selector is compared on ``--trials`` episodes.
+    the action is True. Then every selector is compared on --trials episodes.
     """
     g = load_or_fail(graph_file) if graph_file is not None else _default_graph()
     if algorithm not in ALGORITHMS:
         raise fail(f"unknown algorithm {algorithm!r} (choose from {', '.join(ALGORITHMS)})")
-    if trials < 0:
-        raise fail("--trials must be >= 0")
     sel = _selector(selector, eps)
     try:
         make_algorithm(algorithm, tau=tau, lam=lam)
     except ValueError as e:
         raise fail(str(e)) from None
-    writer = JsonlEventWriter(events) if events is not None else None
+    writer = open_events(events) if events is not None else None
     try:
         record, world = _episode(g, sel, algorithm, tau, lam, seed, writer)
     finally:
@@ -277,10 +400,14 @@ def demo(
         "compute ms",
     ):
         comp.add_column(col, justify="left" if col == "selector" else "right")
-    with out.status("comparing selectors..."):
+    with progress_bar() as bar:
+        task = bar.add_task("comparing selectors", total=len(SELECTORS) * trials)
         for name in SELECTORS:
             s = _selector(name, eps)
-            ms = [_episode(g, s, algorithm, tau, lam, seed + k)[0].metrics() for k in range(trials)]
+            ms = []
+            for k in range(trials):
+                ms.append(_episode(g, s, algorithm, tau, lam, seed + k)[0].metrics())
+                bar.advance(task)
             per = {k: np.array([x[k] for x in ms]) for k in ms[0]}
             comp.add_row(
                 name,

@@ -22,8 +22,8 @@ from modularhil.calibration import (
     reliability_bins,
 )
 from modularhil.calibration.base import Calibrator
-from modularhil.cli import app, fail, out
-from modularhil.cli_options import JsonOpt
+from modularhil.cli import app, fail, out, output_file, output_folder
+from modularhil.cli_options import JsonOpt, finite
 
 calibrate_app = typer.Typer(
     help="Calibrate module confidences: fit a calibrator, apply it, report its reliability.",
@@ -32,11 +32,28 @@ calibrate_app = typer.Typer(
 app.add_typer(calibrate_app, name="calibrate")
 
 
+def _read_error(path: Path, e: Exception) -> typer.Exit:
+    """One line for a data file that cannot be read at all (binary, a folder, ...)."""
+    if isinstance(e, UnicodeDecodeError):
+        return fail(f"{path}: not a text (UTF-8) CSV file")
+    if isinstance(e, csv.Error):
+        return fail(f"{path}: not a readable CSV file ({e})")
+    if isinstance(e, IsADirectoryError):
+        return fail(f"{path}: is a folder, not a file")
+    if path.suffix.lower() == ".parquet":
+        return fail(f"{path}: not a readable Parquet file")
+    if isinstance(e, OSError):
+        return fail(f"{path}: cannot read ({e.strerror or e.__class__.__name__})")
+    return fail(f"{path}: cannot read ({e.__class__.__name__})")
+
+
 def _module_data(path: Path, module: str | None) -> ModuleData:
     try:
         data = load_calibration(path)
     except CalibrationDataError as e:
         raise fail(str(e)) from None
+    except (OSError, ValueError, csv.Error) as e:  # binary, garbage, a folder, ...
+        raise _read_error(path, e) from None
     if module is None:
         if len(data) > 1:
             raise fail(
@@ -49,16 +66,25 @@ def _module_data(path: Path, module: str | None) -> ModuleData:
 
 
 def _load_cal(path: Path) -> Calibrator:
+    if not path.exists():
+        raise fail(f"{path}: no such file")
     try:
         return load_calibrator(path)
-    except (OSError, ValueError, KeyError) as e:
-        raise fail(f"{path}: not a calibrator file ({e})") from None
+    except UnicodeDecodeError:
+        raise fail(f"{path}: not a calibrator file (not UTF-8 text)") from None
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
+        raise fail(f"{path}: not a calibrator file ({e.__class__.__name__}: {e})") from None
 
 
 @calibrate_app.command("fit")
 def fit(
     data: Annotated[Path, typer.Argument(help="Calibration data (CSV/Parquet; see the docs).")],
-    out_file: Annotated[Path, typer.Option("--out", help="Where to write the calibrator (JSON).")],
+    out_file: Annotated[
+        Path,
+        typer.Option(
+            "--out", help="Where to write the calibrator (JSON; missing folders are created)."
+        ),
+    ],
     method: Annotated[
         str, typer.Option(help=f"Calibration method: {', '.join(CALIBRATORS)}.")
     ] = "intervals",
@@ -68,11 +94,19 @@ def fit(
     direction: Annotated[
         str, typer.Option(help="higher: larger scores are more confident; lower: e.g. variance.")
     ] = "higher",
-    alpha: Annotated[float, typer.Option(help="Conformal miscoverage level.")] = 0.1,
+    alpha: Annotated[
+        float,
+        typer.Option(
+            help="Conformal miscoverage level, in (0, 1).",
+            callback=finite(0, 1, lo_open=True, hi_open=True),
+        ),
+    ] = 0.1,
 ) -> None:
     """Fit a calibrator to a module's calibration data and save it as JSON."""
     if method not in CALIBRATORS:
         raise fail(f"unknown method {method!r} (choose from {', '.join(CALIBRATORS)})")
+    if out_file.is_dir():
+        raise fail(f"--out {out_file}: is a folder, not a file")
     md = _module_data(data, module)
     try:
         cls = CALIBRATORS[method]
@@ -80,7 +114,11 @@ def fit(
         cal.fit(md)
     except ValueError as e:
         raise fail(str(e)) from None
-    cal.save(out_file)
+    output_file(out_file, "--out")
+    try:
+        cal.save(out_file)
+    except OSError as e:
+        raise fail(f"--out {out_file}: cannot write ({e.strerror or e})") from None
     out.print(
         f"fitted {method} on {len(md.instances)} instances of {md.module!r} -> {out_file}\n"
         f"{json.dumps(cal.params())}",
@@ -91,19 +129,22 @@ def fit(
 def _read_scores(path: Path) -> list[float]:
     if not path.exists():
         raise fail(f"{path}: no such file")
-    with path.open(newline="", encoding="utf-8") as f:
-        reader = csv.DictReader(f)
-        if "score" not in (reader.fieldnames or []):
-            raise fail(f"{path}: needs a 'score' column")
-        scores = []
-        for n, row in enumerate(reader, start=2):
-            try:
-                x = float(row["score"])
-            except (TypeError, ValueError):
-                raise fail(f"{path}: row {n}: score {row['score']!r} is not a number") from None
-            if not np.isfinite(x):
-                raise fail(f"{path}: row {n}: score must be finite")
-            scores.append(x)
+    try:
+        with path.open(newline="", encoding="utf-8") as f:
+            reader = csv.DictReader(f)
+            if "score" not in (reader.fieldnames or []):
+                raise fail(f"{path}: needs a 'score' column")
+            scores = []
+            for n, row in enumerate(reader, start=2):
+                try:
+                    x = float(row["score"])
+                except (TypeError, ValueError):
+                    raise fail(f"{path}: row {n}: score {row['score']!r} is not a number") from None
+                if not np.isfinite(x):
+                    raise fail(f"{path}: row {n}: score must be finite")
+                scores.append(x)
+    except (OSError, UnicodeDecodeError, csv.Error) as e:
+        raise _read_error(path, e) from None
     return scores
 
 
@@ -144,13 +185,22 @@ def apply(
 def report(
     data: Annotated[Path, typer.Argument(help="Calibration data to evaluate on.")],
     calibrator: Annotated[Path, typer.Argument(help="A calibrator written by 'calibrate fit'.")],
-    out_dir: Annotated[Path, typer.Option("--out", help="Folder for the report.")] = Path(
-        "out/calibration"
-    ),
+    out_dir: Annotated[
+        Path, typer.Option("--out", help="Folder for the report (created if missing).")
+    ] = Path("out/calibration"),
     module: Annotated[str | None, typer.Option(help="Module (if the file has several).")] = None,
-    bins: Annotated[int, typer.Option(help="Reliability bins.")] = 10,
+    bins: Annotated[int, typer.Option(min=1, max=1000, help="Reliability bins (1 to 1000).")] = 10,
 ) -> None:
     """Reliability of a calibrator on data: ECE, Brier score, a table and a diagram."""
+    if out_dir.exists() and not out_dir.is_dir():
+        raise fail(f"--out {out_dir}: exists and is not a folder")
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        raise fail("the diagram needs matplotlib: pip install 'modularhil[experiments]'") from None
     cal = _load_cal(calibrator)
     md = _module_data(data, module or (cal.module or None))
     conf = cal.transform(md.top)
@@ -158,7 +208,7 @@ def report(
     ece = expected_calibration_error(conf, correct, bins)
     brier = brier_score(conf, correct)
     rows = reliability_bins(conf, correct, bins)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    output_folder(out_dir, "--out")  # after every check: a refused run writes nothing
     with (out_dir / "reliability.csv").open("w", newline="", encoding="utf-8") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
@@ -173,13 +223,6 @@ def report(
         "brier": brier,
     }
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        raise fail("the diagram needs matplotlib: pip install 'modularhil[experiments]'") from None
     fig, ax = plt.subplots(figsize=(4.5, 4.5))
     filled = [r for r in rows if r["count"]]
     ax.plot([0, 1], [0, 1], ls="--", color="grey", lw=1, label="perfect calibration")

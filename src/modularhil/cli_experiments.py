@@ -9,8 +9,12 @@ from typing import Annotated, Any
 
 import typer
 
-from modularhil.cli import app, err, fail, out
+from modularhil.cli import app, err, fail, out, output_folder, progress_bar
 from modularhil.cli_options import (
+    DEFAULT_LOW,
+    MAX_EVIDENCE_MODULES,
+    MAX_MODULES,
+    MAX_TRIALS,
     AlgorithmOpt,
     BetaOpt,
     ConfidencesOpt,
@@ -21,11 +25,14 @@ from modularhil.cli_options import (
     LowOpt,
     ModulesOpt,
     QueryCostOpt,
-    SelectorOpt,
+    SeedOpt,
     StructureOpt,
     TauOpt,
 )
-from modularhil.sim.engine import METRICS, run_trials
+from modularhil.cli_options import parse_confidences as _parse_confidences
+from modularhil.querying import ALGORITHMS
+from modularhil.selectors import BEYOND_SELECTORS, SELECTORS
+from modularhil.sim.engine import METRICS
 from modularhil.sim.generator import WorldSetting
 from modularhil.sim.statistics import describe_all
 
@@ -42,10 +49,37 @@ METRIC_TITLES = {
 
 def parse_confidences(text: str) -> tuple[float, float]:
     try:
-        high, low = (float(x) for x in text.split(","))
-    except ValueError:
-        raise fail(f"--confidences must be HIGH,LOW (e.g. 1.0,0.1), got {text!r}") from None
-    return high, low
+        return _parse_confidences(text)
+    except ValueError as e:
+        raise fail(f"--confidences {e}") from None
+
+
+def low_for(low: int | None, modules: int) -> int:
+    """The number of low modules: the default 3 (clamped to N-1 when the trials are
+    drawn, as in the grids), or an explicit --low, which must fit in N-1 modules."""
+    if low is None:
+        return DEFAULT_LOW
+    if low > modules - 1:
+        raise fail(
+            f"--low {low}: at most N-1 = {modules - 1} modules can be low "
+            f"(--modules {modules} counts the state)"
+        )
+    return low
+
+
+def trial_chunks(trials: int, modules: int, evidence: bool = False) -> list[range]:
+    """Trial indices in chunks of about the same work (a trial's graph has ~0.15 N^2
+    edges; the evidence-aware belief costs far more), so progress moves steadily and
+    memory stays bounded. Results do not depend on the chunks: each trial depends
+    only on the seed, the setting and its index."""
+    work = 1000 * modules if evidence else modules * modules
+    size = max(1, min(1000, 100_000 // work))
+    return [range(a, min(a + size, trials)) for a in range(0, trials, size)]
+
+
+SimTrialsOpt = Annotated[
+    int, typer.Option(min=1, max=MAX_TRIALS, help=f"Number of trials (1 to {MAX_TRIALS:,}).")
+]
 
 
 def _need_experiments() -> None:
@@ -62,22 +96,26 @@ def _need_experiments() -> None:
 
 @app.command()
 def simulate(
-    selector: SelectorOpt = "graph",
+    selector: Annotated[
+        str,
+        typer.Option(
+            help=f"Module selector: {', '.join(SELECTORS)}; beyond the paper: "
+            f"{', '.join(BEYOND_SELECTORS)} (voi needs --evidence)."
+        ),
+    ] = "graph",
     algorithm: AlgorithmOpt = "quc-wa",
     modules: ModulesOpt = 10,
     structure: StructureOpt = "all-and",
     confidences: ConfidencesOpt = "1.0,0.1",
-    low: LowOpt = 3,
+    low: LowOpt = None,
     query_cost: QueryCostOpt = 0.32,
     beta: BetaOpt = 0.0,
     expert: ExpertOpt = 1.0,
     tau: TauOpt = 0.5,
     lam: LambdaOpt = 1.0,
     eps: EpsOpt = 1.0,
-    trials: Annotated[int, typer.Option(help="Number of trials.")] = 100,
-    seed: Annotated[
-        int, typer.Option(help="Seed (trials depend only on seed, setting, index).")
-    ] = 0,
+    trials: SimTrialsOpt = 100,
+    seed: SeedOpt = 0,
     workload: Annotated[
         str,
         typer.Option(
@@ -85,28 +123,58 @@ def simulate(
             "over earlier queries (a history-aware workload model)."
         ),
     ] = "constant",
+    evidence: Annotated[
+        bool,
+        typer.Option(
+            "--evidence",
+            help="The evidence-aware option (beyond the paper): selectors and algorithms "
+            "see posterior confidences given the answers and outcomes so far, and an "
+            "execution the evidence says must fail is not repeated. N up to "
+            f"{MAX_EVIDENCE_MODULES} (it costs far more per trial).",
+        ),
+    ] = False,
     as_json: JsonOpt = False,
 ) -> None:
-    """Simulate one setting of the synthetic study and summarise the five metrics."""
+    """Simulate one setting of the synthetic study and summarise the five metrics.
+
+    Trials depend only on the seed, the setting and their index, so the same seed
+    gives the same trials for every selector and algorithm.
+    """
     from modularhil.experiments.methods import Method
 
     high, lo = parse_confidences(confidences)
-    if trials < 1:
-        raise fail("--trials must be >= 1")
+    k_low = low_for(low, modules)
+    if evidence and modules > MAX_EVIDENCE_MODULES:
+        raise fail(
+            f"--evidence works up to --modules {MAX_EVIDENCE_MODULES} (its belief costs "
+            f"far more per trial than the paper's selectors), got {modules}"
+        )
+    if selector == "voi" and not evidence:
+        raise fail("--selector voi needs --evidence (it scores modules by the posterior belief)")
+    if algorithm not in ALGORITHMS:
+        raise fail(f"unknown algorithm {algorithm!r} (choose from {', '.join(ALGORITHMS)})")
+    if workload not in ("constant", "history"):
+        raise fail(f"unknown workload {workload!r} (choose from constant, history)")
     try:
-        world = WorldSetting(modules, structure, high, lo, low, query_cost, beta, expert)
-        method = Method(selector, algorithm, tau, lam, eps)
+        world = WorldSetting(modules, structure, high, lo, k_low, query_cost, beta, expert)
+        method = Method(selector, algorithm, tau, lam, eps, evidence=evidence)
         sel, alg = method.build()
     except ValueError as e:
         raise fail(str(e)) from None
-    if workload not in ("constant", "history"):
-        raise fail(f"unknown workload {workload!r} (choose from constant, history)")
-    from modularhil.sim.engine import HistoryWorkload
+    from modularhil.sim.engine import HistoryWorkload, run_trials
 
     schedule = HistoryWorkload() if workload == "history" else None
     tic = time.perf_counter()
-    cols = run_trials(world, sel, alg, trials, seed, schedule)
+    parts: list[dict[str, Any]] = []
+    with progress_bar() as bar:
+        task = bar.add_task(f"{trials} trials, N={modules}", total=trials)
+        for chunk in trial_chunks(trials, modules, evidence):
+            parts.append(run_trials(world, sel, alg, chunk, seed, schedule, evidence=evidence))
+            bar.advance(task, len(chunk))
     wall = time.perf_counter() - tic
+    import numpy as np
+
+    cols = {m: np.concatenate([p[m] for p in parts]) for m in METRICS}
     stats = describe_all(cols)
     setting: dict[str, Any] = {
         "selector": selector,
@@ -114,7 +182,7 @@ def simulate(
         "modules": modules,
         "structure": structure,
         "confidences": [high, lo],
-        "low": low,
+        "low": k_low,
         "query_cost": query_cost,
         "beta": beta,
         "expert": expert,
@@ -122,6 +190,7 @@ def simulate(
         "lambda": lam,
         "eps": eps,
         "workload": workload,
+        "evidence": evidence,
         "seed": seed,
     }
     if as_json:
@@ -148,7 +217,9 @@ def reproduce(
     out_dir: Annotated[
         Path, typer.Option("--out", help="Output folder (resumed if it exists).")
     ] = DEFAULT_OUT,
-    trials: Annotated[int, typer.Option(help="Trials per cell.")] = 100,
+    trials: Annotated[
+        int, typer.Option(min=1, max=MAX_TRIALS, help=f"Trials per cell (1 to {MAX_TRIALS:,}).")
+    ] = 100,
     only: Annotated[
         list[str] | None,
         typer.Option(
@@ -156,13 +227,13 @@ def reproduce(
             "query-cost, expert, heterogeneity."
         ),
     ] = None,
-    seed: Annotated[int, typer.Option(help="Seed of every trial.")] = 0,
+    seed: SeedOpt = 0,
     executor: Annotated[str, typer.Option(help="local (worker processes) or dask.")] = "local",
     scheduler: Annotated[
         str | None, typer.Option(help="Dask scheduler address for --executor dask.")
     ] = None,
     workers: Annotated[
-        int | None, typer.Option(help="Local worker processes (default: all cores).")
+        int | None, typer.Option(min=1, help="Local worker processes (default: all cores).")
     ] = None,
     beyond: Annotated[
         bool | None,
@@ -183,10 +254,6 @@ def reproduce(
     from modularhil.experiments.reproduce import figure_names
     from modularhil.experiments.reproduce import reproduce as run
 
-    if trials < 1:
-        raise fail("--trials must be >= 1")
-    if workers is not None and workers < 1:
-        raise fail("--workers must be >= 1")
     try:
         figure_names(only)
     except ValueError as e:
@@ -195,6 +262,7 @@ def reproduce(
         raise fail(f"unknown executor {executor!r} (choose from local, dask)")
     if executor == "dask" and not scheduler:
         raise fail("--executor dask needs --scheduler ADDRESS")
+    output_folder(out_dir, "--out")  # after every check: a refused run writes nothing
     with Progress(
         "[progress.description]{task.description}",
         BarColumn(),
@@ -232,7 +300,7 @@ def recommend(
     modules: ModulesOpt = 10,
     structure: StructureOpt = "all-and",
     confidences: ConfidencesOpt = "1.0,0.1",
-    low: LowOpt = 3,
+    low: LowOpt = None,
     query_cost: QueryCostOpt = 0.32,
     beta: BetaOpt = 0.0,
     expert: ExpertOpt = 1.0,
@@ -243,8 +311,15 @@ def recommend(
             "failed_attempts or computation_time_s (the rest keep the default order)."
         ),
     ] = "task_cost",
-    trials: Annotated[int, typer.Option(help="Trials per candidate and setting.")] = 100,
-    seed: Annotated[int, typer.Option(help="Seed.")] = 0,
+    trials: Annotated[
+        int,
+        typer.Option(
+            min=2,
+            max=MAX_TRIALS,
+            help="Trials per candidate and setting (at least 2: sampling error needs two).",
+        ),
+    ] = 100,
+    seed: SeedOpt = 0,
     beyond: Annotated[
         bool,
         typer.Option(
@@ -272,16 +347,21 @@ def recommend(
 
     if metric not in RANKABLE:
         raise fail(f"unknown metric {metric!r} (choose from {', '.join(RANKABLE)})")
-    if trials < 2:
-        raise fail("--trials must be >= 2 (sampling error needs two)")
     try:
         if graph_file is not None:
             from modularhil.cli import load_or_fail
 
-            world = world_from_graph(load_or_fail(graph_file))
+            g = load_or_fail(graph_file)
+            if len(g) + 1 > MAX_MODULES:
+                raise fail(
+                    f"--graph {graph_file}: {len(g)} modules; recommend simulates graphs of "
+                    f"up to {MAX_MODULES - 1} modules (N = {MAX_MODULES} with the state)"
+                )
+            world = world_from_graph(g)
         else:
             high, lo = parse_confidences(confidences)
-            world = WorldSetting(modules, structure, high, lo, low, query_cost, beta, expert)
+            k_low = low_for(low, modules)
+            world = WorldSetting(modules, structure, high, lo, k_low, query_cost, beta, expert)
     except ValueError as e:
         raise fail(str(e)) from None
     order = (metric, *[m for m in DEFAULT_ORDER if m != metric])

@@ -186,15 +186,23 @@ def run_trials(
     trials: int | Sequence[int],
     seed: int = 0,
     workload: HistoryWorkload | None = None,
+    evidence: bool = False,
 ) -> dict[str, npt.NDArray[np.float64]]:
-    """Play trials (a count, or explicit indices) of one cell; one array per metric."""
+    """Play trials (a count, or explicit indices) of one cell; one array per metric.
+
+    ``evidence`` plays them with the evidence-aware option
+    (:func:`modularhil.sim.evidence_episode.play_evidence`)."""
     indices = range(trials) if isinstance(trials, int) else trials
     horizon = horizon_for(setting)
     cols: dict[str, list[float]] = {m: [] for m in METRICS}
     lts = [LogicTrial(sample_trial(setting, seed, k)) for k in indices]
-    for k, outcome in zip(
-        indices, play_trials(lts, selector, algorithm, horizon, workload), strict=True
-    ):
+    if evidence:
+        from modularhil.sim.evidence_episode import play_evidence
+
+        outcomes = [play_evidence(lt, selector, algorithm, horizon, workload) for lt in lts]
+    else:
+        outcomes = play_trials(lts, selector, algorithm, horizon, workload)
+    for k, outcome in zip(indices, outcomes, strict=True):
         for m, v in TrialResult(k, outcome).metrics().items():
             cols[m].append(v)
     return {m: np.asarray(v, dtype=np.float64) for m, v in cols.items()}

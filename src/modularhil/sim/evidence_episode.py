@@ -74,8 +74,13 @@ class EvidenceEpisode(LogicEpisode):
 
 
 def play_evidence(
-    trial: LogicTrial, selector: ModuleSelector, algorithm: QueryingAlgorithm, horizon: int
+    trial: LogicTrial,
+    selector: ModuleSelector,
+    algorithm: QueryingAlgorithm,
+    horizon: int,
+    workload: HistoryWorkload | None = None,
 ) -> Outcome:
-    """One evidence-aware episode: posterior view plus the known-failure guard."""
-    ep = EvidenceEpisode(trial)
+    """One evidence-aware episode: posterior view plus the known-failure guard
+    (``workload``: time-varying query costs, as in the paper's engine)."""
+    ep = EvidenceEpisode(trial, workload)
     return drive(ep, selector, KnownFailureGuard(algorithm, ep.success_now), horizon)
