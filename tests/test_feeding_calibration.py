@@ -5,10 +5,8 @@ from __future__ import annotations
 import json
 from importlib import resources
 
-import pytest
-from typer.testing import CliRunner
-
 from approx import assert_close, differences
+from typer.testing import CliRunner
 
 from modularhil.cli import app
 from modularhil.feeding.backends.offline import load_offline_backends
