@@ -461,6 +461,7 @@ def test_every_help_page_renders_flags_as_flags_and_wraps_paragraphs():
         text = r.output
         pages += 1
         assert "<bool>" not in text, path
+        assert not re.search(r"[a-z]-\n", text), (path, "a name broken at its hyphen")
         assert re.search(r"--help\s+Show this message", text), path
         lines = [line.rstrip(" │") for line in text.splitlines()]
         for a, b in itertools.pairwise(lines):

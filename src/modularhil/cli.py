@@ -102,6 +102,34 @@ def _whole_first_paragraphs(group: Any) -> None:
         _whole_first_paragraphs(cmd)
 
 
+def _wrap_whole_names() -> None:
+    """Help text never breaks inside a hyphenated name ("quc-wa", "brute-force"):
+    those are values to type, and "quc-" / "wa" on two lines reads as two words.
+    Click (and the copy typer vendors) import their wrapper class at every call."""
+    import importlib
+
+    for name in ("click._textwrap", "typer._click._textwrap"):
+        try:
+            module = importlib.import_module(name)
+        except ImportError:
+            continue
+        base = getattr(module, "TextWrapper")  # noqa: B009
+        if getattr(base, "whole_names", False):
+            continue
+
+        class WholeNames(base):  # type: ignore[misc, valid-type]
+            whole_names = True
+
+            def __init__(self, *args: Any, **kwargs: Any) -> None:
+                kwargs.setdefault("break_on_hyphens", False)
+                super().__init__(*args, **kwargs)
+
+        setattr(module, "TextWrapper", WholeNames)  # noqa: B010
+
+
+_wrap_whole_names()
+
+
 app = typer.Typer(
     cls=OneLineErrors,
     help="Human-in-the-loop failure recovery for modular robot policies.",
