@@ -127,3 +127,54 @@ def test_a_negative_seed_is_one_clear_line(tmp_path, command):
     assert r.returncode != 0 and "Traceback" not in text
     assert "--seed" in text and len(text.strip().splitlines()) == 1, text
     assert list(tmp_path.iterdir()) == [] and not out.exists()
+
+
+def test_a_port_out_of_range_is_refused_before_anything_is_written(tmp_path):
+    db = tmp_path / "s.sqlite"
+    r = run(*NEVER, "--interface", "web", "--port", "99999", "--db", str(db))
+    assert r.exit_code != 0 and "--port" in r.output and not db.exists()
+
+
+def test_a_db_that_is_not_a_session_log_is_one_line_and_left_alone(tmp_path):
+    notes = tmp_path / "notes.txt"
+    notes.write_text("not a database\n" * 100)
+    for args in (NEVER, ["feeding", "run", "--resume", "A"]):
+        r = run(*args, "--db", str(notes))
+        assert r.exit_code == 1 and "not a session database" in r.output, r.output
+        assert len(r.output.strip().splitlines()) == 1
+    assert notes.read_text() == "not a database\n" * 100
+
+
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["feeding", "calibrate", "--out", "{f}/dir"],
+        ["feeding", "train", "--out", "{f}/w.npz"],
+        ["feeding", "plate", "savory-salad", "--out", "{f}/p.png"],
+        ["feeding", "demo", "--out", "{f}"],
+        ["feeding", "study", "--participants", "1", "--out", "{f}"],
+    ],
+)
+def test_an_output_under_a_file_is_refused_before_the_work(tmp_path, command):
+    """Checked first: 'feeding train' would otherwise train for a minute and then fail."""
+    import subprocess
+    import sys
+
+    f = tmp_path / "a-file"
+    f.write_text("x")
+    args = [a.replace("{f}", str(f)) for a in command]
+    r = subprocess.run(
+        [sys.executable, "-m", "modularhil", *args], capture_output=True, text=True, timeout=60
+    )
+    text = r.stdout + r.stderr
+    assert r.returncode == 1 and "Traceback" not in text, text
+    assert "is a file, not a folder" in text or "is not a folder" in text, text
+    assert f.read_text() == "x"
+
+
+def test_weights_that_are_not_ours_say_what_they_should_be(tmp_path):
+    bad = tmp_path / "w.npz"
+    bad.write_bytes(b"\x00\x01 not an npz")
+    r = run("feeding", "demo", "--weights", str(bad))
+    assert r.exit_code == 1 and "not offline model weights" in r.output
+    assert "allow_pickle" not in r.output

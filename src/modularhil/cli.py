@@ -164,6 +164,9 @@ def output_file(path: Path, option: str) -> Path:
     existing folder in its place, or a parent that cannot be made, is one error line."""
     if path.is_dir():
         raise fail(f"{option} {path}: is a folder, not a file")
+    blocking = next((p for p in path.parents if p.exists()), None)
+    if blocking is not None and not blocking.is_dir():
+        raise fail(f"{option} {path}: {blocking} is a file, not a folder")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as e:
@@ -177,6 +180,9 @@ def output_folder(path: Path, option: str) -> Path:
     """Make the folder ``path`` (and missing parents), or fail with one line."""
     if path.exists() and not path.is_dir():
         raise fail(f"{option} {path}: exists and is not a folder")
+    blocking = next((p for p in path.parents if p.exists()), None)
+    if blocking is not None and not blocking.is_dir():
+        raise fail(f"{option} {path}: {blocking} is a file, not a folder")
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as e:

@@ -10,7 +10,7 @@ from typing import Annotated, Any
 
 import typer
 
-from modularhil.cli import app, fail, out
+from modularhil.cli import app, fail, out, output_file, output_folder
 from modularhil.cli_options import JsonOpt, SeedOpt
 
 feeding_app = typer.Typer(
@@ -57,11 +57,16 @@ def _backends(weights: Path | None) -> Any:
 
     if weights is not None and not weights.exists():
         raise fail(f"{weights}: no such weights file")
+    what = weights or "the shipped weights"
     try:
         b = load_offline_backends(weights)
-    except (OSError, ValueError, KeyError) as e:
+    except KeyError as e:
+        raise fail(f"{what}: offline model weights without {e}") from None
+    except (OSError, ValueError, EOFError) as e:
+        # numpy's own message suggests allow_pickle, which is never the answer here
         raise fail(
-            f"{weights or 'the shipped weights'}: cannot load offline models ({e})"
+            f"{what}: not offline model weights (an .npz written by 'modularhil feeding "
+            f"train'; {type(e).__name__})"
         ) from None
     return Backends(b.food_type, b.box, b.skill, b.params)
 
@@ -133,7 +138,7 @@ def study(
     backends, confidences = _backends(weights), _confidences(calibration)
     log = None
     if out_dir is not None:
-        out_dir.mkdir(parents=True, exist_ok=True)
+        output_folder(out_dir, "--out")
         db = out_dir / "sessions.sqlite"
         remove_database(db)
         log = SessionLog(db)
@@ -284,7 +289,7 @@ def demo(
     world = generate_plate(plate, seed)
     profile = sample_profiles(1, seed)[0]
     if out_dir is not None:
-        out_dir.mkdir(parents=True, exist_ok=True)
+        output_folder(out_dir, "--out")
         write_png(out_dir / "plate.png", world.image)
     out.print(
         f"[bold]{plate}[/bold] (seed {seed}): {len(world.visible_items())} items of "
@@ -372,6 +377,7 @@ def calibrate(
     if plates_per_kind < 2:
         raise fail("--plates-per-kind must be >= 2")
     backends = _backends(weights)
+    output_folder(out_dir, "--out")
     total = plates_per_kind * len(PLATES) * 2
     with Progress(console=out, transient=True) as bar:
         task = bar.add_task("calibration plates", total=total)
@@ -380,7 +386,6 @@ def calibrate(
             calibration_plates(plates_per_kind, seed=seed),
             progress=lambda n: bar.update(task, completed=n),
         )
-    out_dir.mkdir(parents=True, exist_ok=True)
     write_rows(rows, out_dir / "calibration.csv")
     conf = fit_confidences(rows)
     conf.save(out_dir / "feeding_calibration.json")
@@ -407,7 +412,7 @@ def train(
     _need_feeding_extra()
     from modularhil.feeding.train import train_offline_backends
 
-    path = train_offline_backends(seed=seed, out=out_path)
+    path = train_offline_backends(seed=seed, out=output_file(out_path, "--out"))
     out.print(f"wrote {path}")
 
 
@@ -425,7 +430,7 @@ def plate_image(
     if name not in PLATES:
         raise fail(f"unknown plate {name!r} (choose from {', '.join(PLATES)})")
     p = generate_plate(name, seed)
-    write_png(out_path, p.image)
+    write_png(output_file(out_path, "--out"), p.image)
     for it in p.visible_items():
         out.print(f"item {it.index}: {it.food} at ({it.center[0]:.0f}, {it.center[1]:.0f})")
     out.print(f"wrote {out_path}")

@@ -3,13 +3,14 @@ person at the tablet, by voice or at the terminal; logged, and resumable."""
 
 from __future__ import annotations
 
+import sqlite3
 import time
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
-from modularhil.cli import app, fail, out
+from modularhil.cli import app, fail, out, output_file
 from modularhil.cli_feeding import (
     CalibrationOpt,
     WeightsOpt,
@@ -46,7 +47,9 @@ HostOpt = Annotated[
         "pairing token, printed with the URL and as a QR code."
     ),
 ]
-PortOpt = Annotated[int, typer.Option(help="Port of the tablet server (0: any free port).")]
+PortOpt = Annotated[
+    int, typer.Option(min=0, max=65535, help="Port of the tablet server (0: any free port).")
+]
 TokenOpt = Annotated[
     str | None, typer.Option(help="Pairing token (default: a random one when not on loopback).")
 ]
@@ -121,6 +124,15 @@ def _web(host: str, port: int, token: str | None) -> Any:
     return web
 
 
+def _open_log(log_type: Any, db: Path) -> Any:
+    try:
+        return log_type(db)
+    except sqlite3.DatabaseError as e:
+        raise fail(f"--db {db}: not a session database ({e})") from None
+    except OSError as e:
+        raise fail(f"--db {db}: cannot open ({e.strerror or e})") from None
+
+
 def _tally(bites: list[dict[str, Any]]) -> str:
     got = sum(bool(b["success"]) for b in bites)
     asked = sum(int(b["queries"]) for b in bites)
@@ -192,7 +204,7 @@ def run_command(
     elif not db.is_file():
         raise fail(f"no session log {db}: nothing to resume (give the log with --db)")
     backends, confidences = _backends(weights), _confidences(calibration)
-    log = SessionLog(db)
+    log = _open_log(SessionLog, output_file(db, "--db"))
     left = "bites"
     try:
         if resume is not None:
