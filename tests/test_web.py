@@ -626,6 +626,23 @@ def test_a_loopback_url_gets_no_qr_code_but_the_way_to_serve_on_the_network(host
     assert len(text.strip().splitlines()) == 3
 
 
+def test_a_name_that_resolves_to_this_computer_only_gets_no_qr_code(monkeypatch):
+    """Without a network the LAN address falls back to the host name, which Debian
+    maps to 127.0.1.1: a tablet cannot reach that either."""
+    import socket
+
+    real = socket.getaddrinfo
+
+    def fake(host, *a, **kw):
+        if host == "robot-pc":
+            return [(socket.AF_INET, socket.SOCK_STREAM, 6, "", ("127.0.1.1", 0))]
+        return real(host, *a, **kw)
+
+    monkeypatch.setattr(socket, "getaddrinfo", fake)
+    text = pairing_banner(f"http://robot-pc:8765/?token={TOKEN}")
+    assert "█" not in text and "no network address" in text and "robot-pc" in text
+
+
 def test_the_web_interfaces_own_loopback_url_gets_no_qr_code():
     with WebInterface() as web:
         text = pairing_banner(web.url)

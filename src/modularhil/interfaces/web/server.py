@@ -349,6 +349,12 @@ def pairing_banner(url: str, network_hint: str = NETWORK_HINT) -> str:
     that scans it would reach itself. Then there is no code, just the URL and
     ``network_hint`` (how to serve on the network instead)."""
     host = urlsplit(url).hostname or ""
+    if not is_loopback(host) and _resolves_to_loopback_only(host):
+        return (
+            f"Open this page in a browser on this computer:\n  {url}\n"
+            f"This computer has no network address a tablet could reach ({host} is "
+            f"this computer itself): connect it to the tablet's network and start again.\n"
+        )
     if is_loopback(host):
         return (
             f"Open this page in a browser on this computer (only this computer can reach it):\n"
@@ -360,6 +366,23 @@ def pairing_banner(url: str, network_hint: str = NETWORK_HINT) -> str:
     out = io.StringIO()
     qr.terminal(out=out, compact=True, border=2)
     return f"Open this page on the tablet, or scan the code:\n  {url}\n\n{out.getvalue()}"
+
+
+def _resolves_to_loopback_only(host: str) -> bool:
+    """Whether a host *name* (not an address) names this machine only, as the
+    fallback hostname does on a machine without a network (Debian maps it to
+    127.0.1.1 in /etc/hosts)."""
+    try:
+        ipaddress.ip_address(host.strip("[]"))
+        return False
+    except ValueError:
+        pass
+    try:
+        infos = socket.getaddrinfo(host, None, type=socket.SOCK_STREAM)
+    except OSError:
+        return False
+    addresses = {str(info[4][0]) for info in infos}
+    return bool(addresses) and all(is_loopback(a) for a in addresses)
 
 
 def _lan_address() -> str:
