@@ -1,6 +1,8 @@
 """The voice interface with the real espeak-ng and pocketsphinx: the person's answers
 are synthesized speech (espeak-ng's en-us voice at its default speed), converted to
-16 kHz with sox, and recognised by the grammar of each question."""
+16 kHz with sox, and recognised by the grammar of each question. What the person says
+in the measurements (the in-grammar answers, the out-of-grammar speech) is listed in
+tests/voice_phrases.py."""
 
 from __future__ import annotations
 
@@ -11,6 +13,7 @@ import wave
 import numpy as np
 import pytest
 from feeding_fakes import fake_backends, fake_confidences
+from voice_phrases import GUESSES, IN_GRAMMAR, OUT_OF_GRAMMAR
 
 from modularhil.events import QueryEvent
 from modularhil.feeding.foods import FOODS, PLATES, SKILLS
@@ -22,11 +25,15 @@ from modularhil.interfaces.questions import PROMPTS, normalise_food
 from modularhil.interfaces.voice import (
     COMMANDS,
     INSTALL_HINT,
+    MIN_COVERAGE,
+    MY_MISTAKE,
     NUMBERS,
     ON_TABLET,
     PRONUNCIATIONS,
+    REPEAT,
     SAMPLE_RATE,
     SORRY,
+    YES_OR_NO,
     MicrophoneSource,
     QueueSource,
     Recogniser,
@@ -34,6 +41,8 @@ from modularhil.interfaces.voice import (
     VoiceInterface,
     VoiceUnavailable,
     build_grammar,
+    confirmation,
+    default_vocabulary,
     pcm_from_file,
     prepare,
 )
@@ -97,6 +106,72 @@ def noise(seconds=1.5, rms=3000.0, seed=1):
 
 def silence(seconds=1.5):
     return bytes(2 * int(seconds * SAMPLE_RATE))
+
+
+def confirmed(say, *answers):
+    """Each answer, then "yes" when the robot asks "I heard ...: is that right?"."""
+    return [a for answer in answers for a in (answer, say("yes"))]
+
+
+class Transcript(Speaker):
+    """The robot's side as text only (no WAV files: the measurements say a lot)."""
+
+    def say(self, text):
+        self.spoken.append(text)
+
+
+class Person(QueueSource):
+    """Answers the question with ``answer`` and every confirmation with ``confirm``
+    ("yes" or "no"), then says nothing more (the question then times out)."""
+
+    def __init__(self, robot, say, answer, confirm):
+        super().__init__()
+        self.robot, self.say, self.answer, self.confirm = robot, say, answer, confirm
+        self.answered = False
+
+    def listen(self, timeout_s):
+        last = self.robot.spoken[-1] if self.robot.spoken else ""
+        if last.startswith("I heard"):
+            self.put(self.say(self.confirm))
+        elif not self.answered:
+            self.answered = True
+            self.put(self.say(self.answer))
+        else:
+            self.put(None)
+        return super().listen(timeout_s)
+
+
+NUMBER_MEANINGS = {**NUMBERS, "repeat": REPEAT, "say again": REPEAT}
+
+
+def menu_question(menu):
+    """The question tests/voice_phrases.py names ``menu`` (None: a questionnaire item)."""
+    if menu == "numbers":
+        return None
+    if menu == "skill":
+        return skill_question()
+    if menu == "all":
+        return food_question(ALL_FOODS)
+    return food_question(PLATES[menu], guess=GUESSES.get(menu))
+
+
+def menu_meanings(vi, menu):
+    question = menu_question(menu)
+    return NUMBER_MEANINGS if question is None else vi.meanings(question)
+
+
+def acted_on(vi, menu, timeout_s=30.0):
+    """Ask the question of ``menu`` (the questionnaire for "numbers") and tell whether
+    the robot took an answer (said "..., thank you.") before it timed out."""
+    question = menu_question(menu)
+    try:
+        if question is None:
+            vi.questionnaire("ours", timeout_s)
+        else:
+            vi.ask(question, timeout_s)
+    except TimeoutError:
+        pass
+    return any(s.endswith(", thank you.") for s in vi.speaker.spoken)
 
 
 # -- grammar and dictionary -------------------------------------------------------------
@@ -163,13 +238,14 @@ def test_every_food_and_skill_is_recognised_among_all_of_them(say, recogniser):
 @pytest.mark.parametrize("plate", sorted(PLATES))
 def test_each_plate_menu_food_spoken_is_the_parsed_answer(plate, say, robot, recogniser):
     foods = PLATES[plate]
-    vi, source = voice(robot, recogniser, [say(f) for f in foods])
+    vi, source = voice(robot, recogniser, confirmed(say, *(say(f) for f in foods)))
     for food in foods:
         q = food_question(foods)
         assert vi.ask(q, timeout_s=30.0) == {"food": food, "ranked": [[food, 100.0]]}
-        assert robot.spoken[-1] == f"{food}, thank you."
-    assert source.heard == len(foods)
-    assert [normalise_food(h) for h in vi.heard] == list(foods)  # "green bean" means it too
+        assert robot.spoken[-2:] == [confirmation(food), f"{food}, thank you."]
+    assert source.heard == 2 * len(foods)
+    assert [normalise_food(h) for h in vi.heard[::2]] == list(foods)  # "green bean" too
+    assert vi.heard[1::2] == ["yes"] * len(foods)
     assert (
         robot.spoken[0] == f"{PROMPTS['food']} You can say {', '.join(foods[:-1])} or {foods[-1]}."
     )
@@ -181,7 +257,7 @@ def test_each_plate_menu_food_spoken_is_the_parsed_answer(plate, say, robot, rec
 
 
 def test_skill_answer_keeps_the_context(say, robot, recogniser):
-    vi, _ = voice(robot, recogniser, [say("scoop")])
+    vi, _ = voice(robot, recogniser, confirmed(say, say("scoop")))
     q = skill_question()
     assert vi.ask(q, 30.0) == {**q.context, "skill": "scoop", "ranked": []}
     assert robot.spoken[0].endswith("You can say skewer, scoop or twirl, or yes if it is skewer.")
@@ -189,7 +265,8 @@ def test_skill_answer_keeps_the_context(say, robot, recogniser):
 
 def test_yes_takes_the_guess_no_and_repeat_listen_again(say, robot, recogniser):
     q = food_question(PLATES["thanksgiving"], guess="green beans")
-    vi, _ = voice(robot, recogniser, [say("repeat"), say("no"), say("say again"), say("yes")])
+    spoken = ["repeat", "no", "say again", "yes", "yes"]
+    vi, _ = voice(robot, recogniser, [say(s) for s in spoken])
     assert vi.ask(q, 30.0)["food"] == "green beans"
     intro = vi.intro(q)
     assert robot.spoken == [
@@ -197,19 +274,21 @@ def test_yes_takes_the_guess_no_and_repeat_listen_again(say, robot, recogniser):
         intro,
         "Which food is it, then?",
         intro,
+        "I heard yes, green beans: is that right?",
         "green beans, thank you.",
     ]
-    assert vi.heard == ["repeat", "no", "say again", "yes"]
+    assert vi.heard == spoken
 
 
 def test_questionnaire_by_voice(say, robot, recogniser):
     spoken = ["four", "two", "five", "one"]
-    vi, _ = voice(robot, recogniser, [say(n) for n in spoken])
+    vi, _ = voice(robot, recogniser, confirmed(say, *(say(n) for n in spoken)))
     assert vi.questionnaire("ours", 30.0) == dict(zip(QUESTIONS, [4, 2, 5, 1], strict=True))
     assert [s for s in robot.spoken if s.endswith("thank you.")] == [
         f"{n}, thank you." for n in spoken
     ]
-    vi, _ = voice(robot, recogniser, [say("three")] * 4)
+    assert [s for s in robot.spoken if s.startswith("I heard")] == [confirmation(n) for n in spoken]
+    vi, _ = voice(robot, recogniser, confirmed(say, *[say("three")] * 4))
     assert set(vi.questionnaire("ours", 30.0).values()) == {3}
 
 
@@ -224,8 +303,135 @@ def test_a_quiet_room_and_trailing_silence_as_rec_records_it(say, robot, recogni
     pcm = np.frombuffer(say("cantaloupe"), dtype="<i2").astype(float)
     pcm = np.concatenate([pcm, np.zeros(int(1.2 * SAMPLE_RATE))])
     pcm = np.clip(pcm + room.normal(0, 30, pcm.size), -32768, 32767).astype("<i2").tobytes()
-    vi, _ = voice(robot, recogniser, [pcm])
+    vi, _ = voice(robot, recogniser, confirmed(say, pcm))
     assert vi.ask(food_question(PLATES["mixed-salad"]), 30.0)["food"] == "cantaloupe"
+
+
+# -- the measurements: in-grammar answers, out-of-grammar speech --------------------------
+def test_in_grammar_answers_are_accepted(say, recogniser):
+    """The 77 in-grammar answers of tests/voice_phrases.py, each against its question's
+    grammar, with the rejection on: at least 75 are heard as what was said (measured:
+    77 with the default voice; 75 with en-gb, 77 with en-us at 140 and 220)."""
+    vi = VoiceInterface(Transcript(), QueueSource(), recogniser=recogniser)
+    wrong = []
+    for said, menu, meaning in IN_GRAMMAR:
+        meanings = menu_meanings(vi, menu)
+        hearing = recogniser.hear(say(said), list(meanings))
+        if hearing.accepted is None or meanings[hearing.accepted] != meaning:
+            wrong.append((said, menu, hearing.accepted, hearing.why))
+    right = len(IN_GRAMMAR) - len(wrong)
+    print(f"\nin-grammar: {right}/{len(IN_GRAMMAR)} accepted as said; not: {wrong}")
+    assert len(IN_GRAMMAR) == 77
+    assert right >= 75
+
+
+def test_out_of_grammar_speech_is_never_acted_on(say, recogniser):
+    """The 40 out-of-grammar utterances of tests/voice_phrases.py, each said to its
+    question by a person who answers "no" when the robot checks what it heard: at
+    most 1 may be taken as an answer (measured: none, with each voice tried). Most are
+    rejected outright (measured: 31, "Sorry, I did not catch that"); the rest are
+    caught by the confirmation."""
+    outright, denied, acted = [], [], []
+    for said, menu in OUT_OF_GRAMMAR:
+        robot = Transcript()
+        person = Person(robot, say, said, confirm="no")
+        vi = VoiceInterface(robot, person, recogniser=recogniser, clock=person.clock)
+        if acted_on(vi, menu):
+            acted.append((said, menu))
+        asked = [s for s in robot.spoken if s.startswith("I heard")]
+        (denied if asked else outright).append((said, menu, asked[:1]))
+    print(
+        f"\nout-of-grammar: {len(acted)}/{len(OUT_OF_GRAMMAR)} acted on {acted}; "
+        f"{len(outright)} rejected outright, {len(denied)} denied at the confirmation: "
+        f"{denied}"
+    )
+    assert len(OUT_OF_GRAMMAR) >= 20
+    assert len(acted) <= 1
+    assert len(outright) >= 25  # the confirmation is the second line, not the only one
+
+
+def test_out_of_grammar_without_confirmation(say, recogniser):
+    """What the rejection alone does (``confirm=False``): measured, 9 of the 40 are
+    taken (honey as honeydew, hello there as lettuce, ten as two, ...), where the
+    grammar alone heard 34 of the 40 as one of its phrases."""
+    acted = []
+    for said, menu in OUT_OF_GRAMMAR:
+        robot = Transcript()
+        person = Person(robot, say, said, confirm="no")
+        vi = VoiceInterface(robot, person, recogniser=recogniser, clock=person.clock, confirm=False)
+        if acted_on(vi, menu):
+            acted.append(said)
+    print(f"\nwithout confirmation: {len(acted)}/{len(OUT_OF_GRAMMAR)} acted on: {acted}")
+    assert len(acted) <= 10
+
+
+def test_why_speech_is_rejected(say, recogniser):
+    vi = VoiceInterface(Transcript(), QueueSource(), recogniser=recogniser)
+    salad = list(vi.meanings(food_question(PLATES["savory-salad"])))
+    fruit = list(vi.meanings(food_question(PLATES["fruit"])))
+    assert recogniser.hear(say("chicken"), salad).accepted == "chicken"
+    # speech that only starts like a choice: "chicken", then "silence"
+    nuggets = recogniser.hear(say("chicken nuggets"), salad)
+    assert nuggets.phrase == "chicken" and nuggets.coverage < MIN_COVERAGE
+    assert nuggets.accepted is None and "spans" in nuggets.why
+    # a food that is not on the plate: the grammar's best is a command, but the food
+    # not on the plate (a competitor) explains the speech better
+    chicken = recogniser.hear(say("chicken"), fruit)
+    assert chicken.phrase is not None and chicken.competitor == "chicken"
+    assert chicken.accepted is None and "chicken" in chicken.why
+    assert recogniser.hear(say("green"), ["green beans", *COMMANDS]).accepted is None
+    assert recogniser.hear(noise(), salad).why == "no speech"
+    # no competitor sounds like an allowed phrase; without competitors, none is searched
+    assert "four" not in recogniser.competitors(["for", "yes"])
+    assert "cherry" in recogniser.competitors(["cherry tomato"])
+    assert recogniser.competitors(recogniser.vocabulary) == []
+    assert set(default_vocabulary(recogniser.pronounce)) >= {*FOODS, *SKILLS, "green", "beans"}
+
+
+# -- the confirmation -------------------------------------------------------------------
+def test_confirmation_yes_accepts_no_asks_again(say, robot, recogniser):
+    q = food_question(PLATES["savory-salad"])
+    choices = "You can say chicken, lettuce or cherry tomato."
+    vi, _ = voice(robot, recogniser, [say("chicken"), say("yes")])
+    assert vi.ask(q, 30.0)["food"] == "chicken"
+    assert robot.spoken[1:] == ["I heard chicken: is that right?", "chicken, thank you."]
+    robot.spoken.clear()
+    answers = ["chicken", "no", "lettuce", "say again", "lettuce", "yes"]
+    vi, _ = voice(robot, recogniser, [say(a) for a in answers])
+    assert vi.ask(q, 30.0)["food"] == "lettuce"
+    assert robot.spoken[1:] == [
+        "I heard chicken: is that right?",
+        f"{MY_MISTAKE} {choices}",
+        "I heard lettuce: is that right?",
+        "I heard lettuce: is that right?",  # "say again" repeats the confirmation
+        f"{SORRY} {YES_OR_NO}",  # "lettuce" is not an answer to it
+        "lettuce, thank you.",
+    ]
+    assert vi.heard == ["chicken", "no", "lettuce", "say again", None, "yes"]
+    # a timeout while confirming acts on nothing
+    vi, _ = voice(robot, recogniser, [say("chicken"), None])
+    with pytest.raises(TimeoutError):
+        vi.ask(q, 30.0)
+    assert robot.spoken[-1] == "I heard chicken: is that right?"
+
+
+def test_confirm_false_takes_the_answer_at_once(say, robot, recogniser):
+    vi, _ = voice(robot, recogniser, [say("rice")])
+    vi.confirm = False
+    assert vi.ask(food_question(PLATES["rice-bowl"]), 30.0)["food"] == "rice"
+    assert robot.spoken[1:] == ["rice, thank you."]
+
+
+def test_only_yes_confirms(say, recogniser):
+    """The confirmation's grammar (yes, no, repeat, say again) against every
+    out-of-grammar utterance and every food, skill and number said instead of yes or
+    no: none is heard as "yes" (measured with each voice tried; at most 1 allowed)."""
+    replies = sorted({s for s, _ in OUT_OF_GRAMMAR} | {*FOODS, *SKILLS, *NUMBERS})
+    heard = {r: recogniser.recognise(say(r), list(COMMANDS)) for r in [*replies, "yes", "no"]}
+    taken = [r for r in replies if heard[r] == "yes"]
+    print(f"\nheard as yes: {len(taken)}/{len(replies)} {taken}")
+    assert heard["yes"] == "yes" and heard["no"] == "no"
+    assert len(taken) <= 1
 
 
 # -- what is not an answer ----------------------------------------------------------------
@@ -235,21 +441,24 @@ def test_noise_and_silence_are_not_speech():
 
 
 def test_garbage_then_a_valid_answer_is_asked_again(say, robot, recogniser):
-    vi, source = voice(robot, recogniser, [noise(), silence(), say("honeydew")])
-    assert vi.ask(food_question(PLATES["mixed-salad"]), 30.0)["food"] == "honeydew"
-    assert robot.spoken[1:] == [SORRY, SORRY, "honeydew, thank you."]
-    assert vi.heard == [None, None, "honeydew"] and source.heard == 3
+    q = food_question(PLATES["mixed-salad"])
+    vi, source = voice(robot, recogniser, [noise(), silence(), say("honeydew"), say("yes")])
+    assert vi.ask(q, 30.0)["food"] == "honeydew"
+    sorry = f"{SORRY} {vi.choices(q)}"
+    assert robot.spoken[1:] == [sorry, sorry, confirmation("honeydew"), "honeydew, thank you."]
+    assert vi.heard == [None, None, "honeydew", "yes"] and source.heard == 4
 
 
 def test_silence_until_the_timeout_raises_timeout_error(robot, recogniser):
+    q = food_question(PLATES["pasta"])
     vi, source = voice(robot, recogniser, [silence(1.5)] * 10)
     with pytest.raises(TimeoutError):
-        vi.ask(food_question(PLATES["pasta"]), timeout_s=5.0)
+        vi.ask(q, timeout_s=5.0)
     assert source.heard == 4  # 1.5 s each: the fourth ends past 5 s, no fifth listen
-    assert robot.spoken.count(SORRY) == 4
+    assert robot.spoken.count(f"{SORRY} {vi.choices(q)}") == 4
     vi, _ = voice(robot, recogniser, [None])  # nobody spoke at all
     with pytest.raises(TimeoutError):
-        vi.ask(food_question(PLATES["pasta"]), timeout_s=5.0)
+        vi.ask(q, timeout_s=5.0)
 
 
 # -- pointing, status, errors --------------------------------------------------------------
@@ -283,7 +492,9 @@ def test_a_recovery_episode_answered_by_voice(say, robot, recogniser):
     pipeline = BiteAcquisition(fake_backends(), fake_confidences())
     tablet = FakeTablet()
     assert isinstance(tablet, Interface)
-    vi, source = voice(robot, recogniser, [say("lettuce"), say("twirl")], fallback=tablet)
+    vi, source = voice(
+        robot, recogniser, confirmed(say, say("lettuce"), say("twirl")), fallback=tablet
+    )
     assert isinstance(vi, Interface)
     human = InterfaceHuman(vi)
     human.new_bite(1, plate.image, plate.foods)
@@ -306,7 +517,7 @@ def test_a_recovery_episode_answered_by_voice(say, robot, recogniser):
     assert queries[0].previous_output["food"] == "chicken"  # the robot's own label
     assert queries[1].answer["food"] == "lettuce"  # the box is for the spoken food
     assert queries[2].answer["skill"] == "twirl"
-    assert tablet.asked == ["box", "points"] and source.heard == 2
+    assert tablet.asked == ["box", "points"] and source.heard == 4
     assert robot.spoken.count(ON_TABLET) == 2
     assert "lettuce, thank you." in robot.spoken and "twirl, thank you." in robot.spoken
     assert ("thinking", "Thank you! Let me think.") in tablet.statuses  # forwarded, not spoken

@@ -3,10 +3,24 @@ offline (the in-home study's participant asked for voice control; paper, Fig. 2)
 
 Each question is recognised against a grammar of only what can be said to it: its
 choices (foods, skills), "yes" (the robot's own guess is right), "no", "repeat" /
-"say again", and "one" to "five" for the questionnaire. A small offline model is
-enough for so few phrases, and anything outside the grammar is rejected ("Sorry, I
-did not catch that") rather than guessed. Questions that need pointing (a box,
-two points) go to a fallback interface (the tablet or the terminal).
+"say again", and "one" to "five" for the questionnaire. A grammar search always
+ends in one of its phrases, so speech that is none of them is caught three ways:
+
+1. the phrase's words must span the speech (:data:`MIN_COVERAGE`): "chicken
+   nuggets" is not "chicken" followed by silence;
+2. the rest of the interface's vocabulary competes (:meth:`Recogniser.hear`): a
+   food not on this plate, "green" of "green beans", a number, ... that explains
+   the speech better means something else was said;
+3. what passes and would make the robot act (a choice, "yes" for its guess, a
+   score) is confirmed: "I heard chicken: is that right?", answered "yes" or "no"
+   (itself through 1 and 2). The small model cannot tell every word outside the
+   grammar from one inside on its own: on synthesized speech, 1 and 2 reject 31 of
+   40 out-of-grammar utterances and keep all 77 in-grammar answers; with the
+   confirmation, none of the 40 is acted on (tests/test_voice.py).
+
+Rejected speech gets "Sorry, I did not catch that" and the choices again. Questions
+that need pointing (a box, two points) go to a fallback interface (the tablet or
+the terminal).
 
 Three replaceable parts:
 
@@ -15,7 +29,7 @@ Three replaceable parts:
   :class:`MicrophoneSource` records it with sox's ``rec`` (silence detection);
   :class:`QueueSource` plays back prepared utterances (tests, replays);
 - :class:`Recogniser`: pocketsphinx with the English model shipped in its wheel,
-  one JSGF grammar per question.
+  one JSGF grammar per question (and one with its competitors).
 
 Needs ``pip install 'modularhil[voice]'`` and ``apt-get install espeak-ng sox``.
 """
@@ -29,6 +43,7 @@ import subprocess
 import time
 from collections import deque
 from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
@@ -59,6 +74,8 @@ them a British speaker's "banana" and "cantaloupe" are not recognised). A new fo
 whose word the dictionary lacks needs its pronunciation here."""
 
 SORRY = "Sorry, I did not catch that."
+YES_OR_NO = "Please say yes or no."
+MY_MISTAKE = "Sorry, my mistake."
 ON_TABLET = "Please answer this one on the tablet."
 SPOKEN_STATUS: dict[str, str] = {
     "failed": "That did not work, let me try again.",
@@ -243,8 +260,10 @@ class QueueSource:
 
 def pcm_from_file(path: str | Path, sox: str = "sox") -> bytes:
     """Any audio file sox reads (WAV at espeak-ng's 22050 Hz, ...) as 16 kHz mono
-    int16 PCM, what an :class:`AudioSource` returns."""
-    cmd = [_executable(sox, "sox"), str(path), "-t", "raw", "-r", str(SAMPLE_RATE)]
+    int16 PCM, what an :class:`AudioSource` returns. The same file gives the same
+    samples every time (``-R``: sox dithers the resampled audio, by default with a
+    random seed)."""
+    cmd = [_executable(sox, "sox"), "-R", str(path), "-t", "raw", "-r", str(SAMPLE_RATE)]
     cmd += ["-c", "1", "-b", "16", "-e", "signed-integer", "-L", "-"]
     out = subprocess.run(cmd, capture_output=True, timeout=60)
     if out.returncode != 0:
@@ -254,7 +273,7 @@ def pcm_from_file(path: str | Path, sox: str = "sox") -> bytes:
 
 # -- recognising -----------------------------------------------------------------------
 FRAME = SAMPLE_RATE // 100
-"""10 ms frames for the speech check."""
+"""10 ms frames, the decoder's: the speech check and the coverage count them."""
 MIN_SPEECH_RMS = 60.0
 """Below this frame level (about -55 dBFS) nothing is speech."""
 SPEECH_OVER_FLOOR = 4.0
@@ -262,6 +281,34 @@ SPEECH_OVER_FLOOR = 4.0
 is within about 1.5x)."""
 MARGIN_S = 0.3
 DITHER_RMS = 8.0
+MIN_COVERAGE = 0.75
+"""The share of the utterance's speech frames that the heard phrase's words must
+span. A grammar search always ends in some phrase, and pocketsphinx's silence model
+matches (synthesized) speech well, so a phrase followed by "silence" explains any
+speech that starts like it: "chicken nuggets" is "chicken", then 0.8 s of silence.
+Measured on espeak-ng speech (seven voices and speeds), the in-grammar answers span
+0.80 ("green beans", its final "s") to 1.00 of their speech frames; out-of-grammar
+speech forced onto a phrase often spans less than 0.7 ("the weather is nice today"
+as "lettuce": 0.3)."""
+
+
+def _speech(pcm: bytes) -> tuple[bytes, np.ndarray] | None:
+    """:func:`prepare`'s audio and, for each of its 10 ms frames, whether it is speech."""
+    a = np.frombuffer(pcm[: len(pcm) // 2 * 2], dtype="<i2").astype(np.float64)
+    n = a.size // FRAME
+    if n < 10:
+        return None
+    rms = np.sqrt(np.mean(a[: n * FRAME].reshape(n, FRAME) ** 2, axis=1))
+    floor, peak = float(np.percentile(rms, 10)), float(rms.max())
+    if peak < MIN_SPEECH_RMS or peak < SPEECH_OVER_FLOOR * floor:
+        return None
+    speech = rms > max(3.0 * floor, 0.05 * peak)
+    loud = np.flatnonzero(speech)
+    margin = int(MARGIN_S * SAMPLE_RATE) // FRAME
+    first, last = max(0, int(loud[0]) - margin), min(n, int(loud[-1]) + 1 + margin)
+    start, end = first * FRAME, last * FRAME
+    seg = a[start:end] + np.random.default_rng(0).normal(0.0, DITHER_RMS, end - start)
+    return np.clip(np.rint(seg), -32768, 32767).astype("<i2").tobytes(), speech[first:last]
 
 
 def prepare(pcm: bytes) -> bytes | None:
@@ -273,20 +320,8 @@ def prepare(pcm: bytes) -> bytes | None:
     zeros (which have no log energy) make pocketsphinx hear words that were not said
     (synthesized "green beans" as "repeat").
     """
-    a = np.frombuffer(pcm[: len(pcm) // 2 * 2], dtype="<i2").astype(np.float64)
-    n = a.size // FRAME
-    if n < 10:
-        return None
-    rms = np.sqrt(np.mean(a[: n * FRAME].reshape(n, FRAME) ** 2, axis=1))
-    floor, peak = float(np.percentile(rms, 10)), float(rms.max())
-    if peak < MIN_SPEECH_RMS or peak < SPEECH_OVER_FLOOR * floor:
-        return None
-    loud = np.flatnonzero(rms > max(3.0 * floor, 0.05 * peak))
-    margin = int(MARGIN_S * SAMPLE_RATE) // FRAME
-    start = max(0, int(loud[0]) - margin) * FRAME
-    end = min(n, int(loud[-1]) + 1 + margin) * FRAME
-    seg = a[start:end] + np.random.default_rng(0).normal(0.0, DITHER_RMS, end - start)
-    return np.clip(np.rint(seg), -32768, 32767).astype("<i2").tobytes()
+    found = _speech(pcm)
+    return None if found is None else found[0]
 
 
 def build_grammar(phrases: Iterable[str], name: str = "answer") -> str:
@@ -306,13 +341,60 @@ MAX_GRAMMARS = 32
 """Grammars kept built (each plate's menu and each top-5 make one)."""
 
 
+@dataclass(frozen=True)
+class Hearing:
+    """What :meth:`Recogniser.hear` made of one utterance."""
+
+    phrase: str | None
+    """The grammar's best phrase (None: no speech, or no path through the grammar)."""
+    coverage: float = 0.0
+    """The share of the speech frames inside the phrase's words."""
+    competitor: str | None = None
+    """A phrase of the vocabulary that may not be said here and explains the speech
+    better than ``phrase`` (spanning it): something else was said."""
+    speech: bool = True
+    """False: the utterance held no speech (noise, silence)."""
+
+    @property
+    def accepted(self) -> str | None:
+        """The phrase, unless the speech was not it (then None)."""
+        if self.phrase is None or self.coverage < MIN_COVERAGE or self.competitor is not None:
+            return None
+        return self.phrase
+
+    @property
+    def why(self) -> str:
+        """Why it was rejected ("" when accepted)."""
+        if not self.speech:
+            return "no speech"
+        if self.phrase is None:
+            return "no phrase of the grammar fits"
+        if self.coverage < MIN_COVERAGE:
+            return f"{self.phrase!r} spans {self.coverage:.0%} of the speech"
+        if self.competitor is not None:
+            return f"sounds more like {self.competitor!r} than {self.phrase!r}"
+        return ""
+
+
+def _is_filler(word: str) -> bool:
+    return word.startswith(("<", "[", "+"))  # <s>, </s>, <sil>, [NOISE], [SPEECH]
+
+
 class Recogniser:
-    """pocketsphinx, one grammar per set of phrases (built once, then reused)."""
+    """pocketsphinx, one grammar per set of phrases (built once, then reused), with
+    rejection of speech that is not one of the phrases (:meth:`hear`).
+
+    ``vocabulary``: the competitors. Every phrase of it that a question does not
+    allow (and that does not sound like one it allows) competes with that question's
+    phrases; by default everything the voice interface ever listens for (every food
+    with its plural, the skills, the commands, the numbers) and each of their words.
+    """
 
     def __init__(
         self,
         model_dir: str | Path | None = None,
         pronunciations: Mapping[str, Sequence[str]] = PRONUNCIATIONS,
+        vocabulary: Iterable[str] | None = None,
     ) -> None:
         try:
             import pocketsphinx
@@ -328,8 +410,15 @@ class Recogniser:
         for word, variants in pronunciations.items():
             for phones in variants:
                 self.add_pronunciation(word, phones)
-        self._searches: dict[str, str] = {}
-        """Grammar text -> its search's name, least recently used first."""
+        words = list(vocabulary) if vocabulary is not None else default_vocabulary(self.pronounce)
+        self.vocabulary: list[str] = [
+            p
+            for p in dict.fromkeys(" ".join(w.lower().split()) for w in words)
+            if p and not self.missing([p])
+        ]
+        self._searches: dict[str, tuple[str, str | None]] = {}
+        """Grammar text -> its search's name and that of the search with the
+        competitors, least recently used first."""
         self._made = 0
 
     def pronunciations(self, word: str) -> list[str]:
@@ -352,6 +441,13 @@ class Recogniser:
         phones = [self.decoder.lookup_word(w) for w in phrase.lower().split()]
         return None if not phones or None in phones else " | ".join(phones)
 
+    def sounds(self, phrase: str) -> set[str]:
+        """Every way the phrase can be pronounced, as one string of phones."""
+        out = {""}
+        for word in phrase.lower().split():
+            out = {f"{a} {b}".strip() for a in out for b in self.pronunciations(word)}
+        return out
+
     def missing(self, phrases: Iterable[str]) -> list[str]:
         """The words of ``phrases`` the dictionary has no pronunciation for."""
         words = dict.fromkeys(w for p in phrases for w in p.lower().split())
@@ -369,29 +465,99 @@ class Recogniser:
             )
         return text
 
+    def competitors(self, phrases: Iterable[str]) -> list[str]:
+        """The vocabulary's phrases that compete with ``phrases``: not among them and
+        not sounding like one of them ("four" does not compete with "for")."""
+        allowed = {" ".join(p.lower().split()) for p in phrases}
+        sounds = set().union(*(self.sounds(p) for p in allowed))
+        return [v for v in self.vocabulary if v not in allowed and not self.sounds(v) & sounds]
+
     def recognise(self, pcm: bytes, phrases: Sequence[str]) -> str | None:
-        """The phrase said in ``pcm``, or None (no speech, or nothing in the grammar:
-        pocketsphinx then returns a partial path, which is never used)."""
-        audio = prepare(pcm)
-        if audio is None:
-            return None
+        """The phrase said in ``pcm``, or None: no speech, or speech that is not one of
+        the phrases (:meth:`hear` says why)."""
+        return self.hear(pcm, phrases).accepted
+
+    def hear(self, pcm: bytes, phrases: Sequence[str]) -> Hearing:
+        """Recognise ``pcm`` against ``phrases`` and check that it is one of them.
+
+        The grammar search always ends in some phrase (or, when nothing fits, in a
+        partial path, which is never used), so the phrase is accepted only when
+
+        - its words span at least :data:`MIN_COVERAGE` of the speech frames (speech
+          that merely starts like a phrase, "chicken nuggets", is rejected), and
+        - no competitor (:meth:`competitors`: the foods not on this plate, the
+          words of "green beans", the numbers, ...) wins a search of the phrases
+          and the competitors together while spanning the speech ("chicken" said
+          to the fruit plate's question is heard as "say again" by its grammar,
+          and as "chicken" with the competitors).
+
+        A competitor that wins only by leaving speech to "silence" is no evidence
+        either way and is ignored.
+        """
+        found = _speech(pcm)
+        if found is None:
+            return Hearing(None, speech=False)
+        audio, speech = found
+        allowed = {" ".join(p.lower().split()) for p in phrases}
+        plain, rivals = self._search(phrases)
+        heard, coverage = self._decode(plain, audio, speech)
+        if heard not in allowed:
+            return Hearing(None)
+        if coverage < MIN_COVERAGE or rivals is None:
+            return Hearing(heard, coverage)
+        other, other_coverage = self._decode(rivals, audio, speech)
+        if other not in allowed and other_coverage >= MIN_COVERAGE:
+            return Hearing(heard, coverage, other)
+        return Hearing(heard, coverage)
+
+    def _search(self, phrases: Sequence[str]) -> tuple[str, str | None]:
+        """The searches for ``phrases`` alone and with their competitors (None: none)."""
         text = self.grammar(phrases)
-        name = self._searches.pop(text, None)
-        if name is None:
+        names = self._searches.pop(text, None)
+        if names is None:
             if len(self._searches) >= MAX_GRAMMARS:  # the least recently used one goes
-                self.decoder.remove_search(self._searches.pop(next(iter(self._searches))))
+                for name in self._searches.pop(next(iter(self._searches))):
+                    if name is not None:
+                        self.decoder.remove_search(name)
             self._made += 1
-            name = f"g{self._made}"
-            self.decoder.add_jsgf_string(name, text)
-        self._searches[text] = name
-        self.decoder.activate_search(name)
+            plain = f"g{self._made}"
+            self.decoder.add_jsgf_string(plain, text)
+            rivals = self.competitors(phrases)
+            both = None
+            if rivals:
+                both = f"c{self._made}"
+                self.decoder.add_jsgf_string(both, build_grammar([*phrases, *rivals]))
+            names = (plain, both)
+        self._searches[text] = names
+        return names
+
+    def _decode(self, search: str, audio: bytes, speech: np.ndarray) -> tuple[str, float]:
+        """The best path's words, and the share of the speech frames inside them."""
+        self.decoder.activate_search(search)
+        # The front end keeps state from the last utterance (the scores move by a
+        # few units with it); a fresh one makes each result depend on its audio only.
+        self.decoder.reinit_feat()
         self.decoder.start_utt()
         self.decoder.process_raw(audio, full_utt=True)
         self.decoder.end_utt()
         hyp = self.decoder.hyp()
-        heard = " ".join(hyp.hypstr.split()) if hyp is not None else ""
-        allowed = {" ".join(p.lower().split()) for p in phrases}
-        return heard if heard in allowed else None
+        if hyp is None:
+            return "", 0.0
+        inside = np.zeros(speech.size, dtype=bool)
+        for seg in self.decoder.seg() or ():
+            if not _is_filler(seg.word):
+                inside[max(0, seg.start_frame) : seg.end_frame + 1] = True
+        spoken = int(speech.sum())
+        return " ".join(hyp.hypstr.split()), float((speech & inside).sum()) / max(1, spoken)
+
+
+def default_vocabulary(pronounce: Callable[[str], str | None]) -> list[str]:
+    """Everything the voice interface listens for, anywhere: every food's spoken
+    forms, the skills, the commands and the numbers, then each of their words
+    ("green", "beans", "cherry", "say", ...)."""
+    phrases = [f for food in FOODS for f in spoken_forms(food, pronounce)]
+    phrases += [*SKILLS, *COMMANDS, *NUMBERS]
+    return list(dict.fromkeys([*phrases, *(w for p in phrases for w in p.split())]))
 
 
 def spoken_forms(food: str, pronounce: Callable[[str], str | None]) -> list[str]:
@@ -413,17 +579,25 @@ Reply = Callable[[str, Any], "dict[str, Any] | str"]
 listening again."""
 
 
+def confirmation(said: str) -> str:
+    """The question that confirms an answer before the robot acts on it."""
+    return f"I heard {said}: is that right?"
+
+
 class VoiceInterface:
     """:class:`~modularhil.interfaces.base.Interface` by voice (module docstring).
 
     Food and skill questions are spoken with their choices ("You can say chicken,
     lettuce or cherry tomato") and, when the robot has a guess among them, "or yes if
-    it is chicken". The answer is said back ("chicken, thank you") and goes through
-    ``question.parse``. Box and points questions go to ``fallback`` after "Please
-    answer this one on the tablet" (a :class:`RuntimeError` without one). The
-    timeout covers the whole question, repeats and "Sorry" included; for the
-    questionnaire, each item. The voice interface owns its fallback: closing one
-    closes both.
+    it is chicken". Speech that is not one of them is rejected ("Sorry, I did not
+    catch that", and the choices again). An answer the robot would act on (a choice,
+    "yes" for its guess, a questionnaire score) is confirmed first, unless
+    ``confirm=False``: "I heard chicken: is that right?"; "yes" takes it ("chicken,
+    thank you") through ``question.parse``, "no" asks again. Box and points questions
+    go to ``fallback`` after "Please answer this one on the tablet" (a
+    :class:`RuntimeError` without one). The timeout covers the whole question,
+    repeats, "Sorry" and the confirmation included; for the questionnaire, each item.
+    The voice interface owns its fallback: closing one closes both.
     """
 
     def __init__(
@@ -434,14 +608,17 @@ class VoiceInterface:
         fallback: Interface | None = None,
         recogniser: Recogniser | None = None,
         clock: Callable[[], float] = time.monotonic,
+        confirm: bool = True,
     ) -> None:
         self.speaker = speaker if speaker is not None else Speaker()
         self.recogniser = recogniser if recogniser is not None else Recogniser()
         self.source = source if source is not None else MicrophoneSource()
         self.fallback = fallback
         self.clock = clock
+        self.confirm = confirm
         self.heard: list[str | None] = []
-        """What was recognised for each utterance (None: nothing usable)."""
+        """What was recognised for each utterance, confirmations included (None:
+        nothing usable)."""
         self._timed_out = False
         everything = [*FOODS, *SKILLS, *COMMANDS, *NUMBERS]
         missing = self.recogniser.missing(everything)
@@ -474,7 +651,15 @@ class VoiceInterface:
                 return f"Which {what} is it, then?"
             return {key: meaning}
 
-        return self._converse(self.intro(question), meanings, timeout_s, reply, question.parse, key)
+        return self._converse(
+            self.intro(question),
+            self.choices(question),
+            meanings,
+            timeout_s,
+            reply,
+            question.parse,
+            key,
+        )
 
     def meanings(self, question: Question) -> dict[str, Any]:
         """What can be said to a food or skill question (the grammar's phrases) ->
@@ -490,11 +675,15 @@ class VoiceInterface:
 
     def intro(self, question: Question) -> str:
         """The question as spoken: the prompt, then the choices (and the guess)."""
+        return f"{question.prompt} {self.choices(question)}"
+
+    def choices(self, question: Question) -> str:
+        """What can be said: "You can say chicken or rice, or yes if it is rice."."""
         names = self._names(question)
         what = "food" if question.kind == "food" else "skill"
         listed = f"You can say {or_list(names)}" if question.choices else f"Say the {what}"
         guess = self._guess(question)
-        return f"{question.prompt} {listed}" + (f", or yes if it is {guess}." if guess else ".")
+        return listed + (f", or yes if it is {guess}." if guess else ".")
 
     @staticmethod
     def _names(question: Question) -> list[str]:
@@ -530,7 +719,13 @@ class VoiceInterface:
             low, high = ANCHORS[key]
             intro = f"{text} Say a number from one, {low}, to five, {high}."
             answer = self._converse(
-                intro, meanings, timeout_s, lambda heard, m: {"score": m}, dict, "score"
+                intro,
+                "Say a number from one to five.",
+                meanings,
+                timeout_s,
+                lambda heard, m: {"score": m},
+                dict,
+                "score",
             )
             scores[key] = int(answer["score"])
         return parse_questionnaire(scores)
@@ -546,28 +741,23 @@ class VoiceInterface:
     def _converse(
         self,
         intro: str,
+        choices: str,
         meanings: Mapping[str, Any],
         timeout_s: float | None,
         reply: Reply,
         parse: Callable[[dict[str, Any]], dict[str, Any]],
         key: str,
     ) -> dict[str, Any]:
-        """Say ``intro`` and listen until a phrase of ``meanings`` is heard and its
-        answer parses; say it back and return the parsed answer."""
+        """Say ``intro`` and listen until a phrase of ``meanings`` is heard, its answer
+        parses and (with :attr:`confirm`) the person confirms it; say it back and
+        return the parsed answer. Rejected speech gets "Sorry" and ``choices``."""
         self.speaker.say(intro)
         deadline = None if timeout_s is None else self.clock() + timeout_s
         phrases = list(meanings)
         while True:
-            left = None if deadline is None else deadline - self.clock()
-            pcm = None if left is not None and left <= 0 else self.source.listen(left)
-            if pcm is None:
-                self._timed_out = True
-                within = "" if timeout_s is None else f" within {timeout_s:g} s"
-                raise TimeoutError(f"no answer{within}")
-            heard = self.recogniser.recognise(pcm, phrases)
-            self.heard.append(heard)
+            heard = self._listen(phrases, deadline, timeout_s)
             if heard is None:
-                self.speaker.say(SORRY)
+                self.speaker.say(f"{SORRY} {choices}")
                 continue
             meaning = meanings[heard]
             if meaning == REPEAT:
@@ -582,9 +772,41 @@ class VoiceInterface:
             except AnswerError as e:
                 self.speaker.say(f"Sorry, {e}.")
                 continue
-            self.speaker.say(f"{_spoken(raw[key])}, thank you.")
+            said = _spoken(raw[key])
+            if self.confirm:
+                asked = confirmation(f"yes, {said}" if meaning == YES else said)
+                if not self._confirmed(asked, deadline, timeout_s):
+                    self.speaker.say(f"{MY_MISTAKE} {choices}")
+                    continue
+            self.speaker.say(f"{said}, thank you.")
             self._timed_out = False
             return parsed
+
+    def _confirmed(self, asked: str, deadline: float | None, timeout_s: float | None) -> bool:
+        """Ask ``asked`` until "yes" (True) or "no" (False) is heard."""
+        self.speaker.say(asked)
+        while True:
+            heard = self._listen(list(COMMANDS), deadline, timeout_s)
+            if heard is None:
+                self.speaker.say(f"{SORRY} {YES_OR_NO}")
+            elif COMMANDS[heard] == REPEAT:
+                self.speaker.say(asked)
+            else:
+                return COMMANDS[heard] == YES
+
+    def _listen(
+        self, phrases: Sequence[str], deadline: float | None, timeout_s: float | None
+    ) -> str | None:
+        """The next utterance's phrase (None: rejected); TimeoutError past ``deadline``."""
+        left = None if deadline is None else deadline - self.clock()
+        pcm = None if left is not None and left <= 0 else self.source.listen(left)
+        if pcm is None:
+            self._timed_out = True
+            within = "" if timeout_s is None else f" within {timeout_s:g} s"
+            raise TimeoutError(f"no answer{within}")
+        heard = self.recogniser.recognise(pcm, phrases)
+        self.heard.append(heard)
+        return heard
 
 
 def _spoken(value: Any) -> str:
