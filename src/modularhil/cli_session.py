@@ -106,7 +106,7 @@ def _unavailable() -> tuple[type[Exception], ...]:
     """Errors of a missing device (microphone, speaker): stop cleanly, resumable."""
     try:
         from modularhil.interfaces.voice import VoiceUnavailable
-    except ImportError:  # pragma: no cover - the voice module imports only the stdlib
+    except ImportError:  # pragma: no cover - voice.py needs only the stdlib and numpy
         return ()
     return (VoiceUnavailable,)
 
