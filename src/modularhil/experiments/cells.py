@@ -14,7 +14,6 @@ from typing import Any
 
 from modularhil.experiments.methods import Method
 from modularhil.sim.engine import METRICS, LogicTrial, TrialResult, horizon_for, play_trials
-from modularhil.sim.evidence_episode import play_evidence
 from modularhil.sim.generator import WorldSetting, sample_trial
 
 WORLD_FIELDS = ("modules", "structure", "c_high", "c_low", "low", "query_cost", "beta", "expert")
@@ -44,10 +43,7 @@ def play_world(
     cols: list[dict[str, list[Any]]] = [{c: [] for c in COLUMNS} for _ in ms]
     lts = [LogicTrial(sample_trial(w, seed, k)) for k in range(trials)]
     for m, (sel, alg), col in zip(ms, built, cols, strict=True):
-        if m.evidence:
-            outcomes = [play_evidence(lt, sel, alg, horizon) for lt in lts]
-        else:
-            outcomes = play_trials(lts, sel, alg, horizon)
+        outcomes = play_trials(lts, sel, alg, horizon, evidence=m.evidence)
         for k, outcome in enumerate(outcomes):
             for f, c in zip(WORLD_FIELDS, WORLD_COLUMNS, strict=True):
                 col[c].append(getattr(w, f))

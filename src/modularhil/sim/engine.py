@@ -168,12 +168,18 @@ def play_trials(
     algorithm: QueryingAlgorithm,
     horizon: int,
     workload: HistoryWorkload | None = None,
+    evidence: bool = False,
 ) -> list[Outcome]:
-    """Outcomes of playing each trial with one method: batched when the pair has a
-    batched form (:mod:`modularhil.sim.batched`) and costs are static, else one
-    episode at a time."""
+    """Outcomes of playing each trial with one method: with the evidence-aware option
+    (:func:`modularhil.sim.evidence_episode.play_evidence`) when ``evidence``; else
+    batched when the pair has a batched form (:mod:`modularhil.sim.batched`) and costs
+    are static; else one episode at a time."""
     from modularhil.sim.batched import run_batch, supports
 
+    if evidence:
+        from modularhil.sim.evidence_episode import play_evidence
+
+        return [play_evidence(lt, selector, algorithm, horizon, workload) for lt in trials]
     if workload is None and supports(selector, algorithm):
         return run_batch(trials, selector, algorithm, horizon)
     return [drive(LogicEpisode(lt, workload), selector, algorithm, horizon) for lt in trials]
@@ -188,20 +194,13 @@ def run_trials(
     workload: HistoryWorkload | None = None,
     evidence: bool = False,
 ) -> dict[str, npt.NDArray[np.float64]]:
-    """Play trials (a count, or explicit indices) of one cell; one array per metric.
-
-    ``evidence`` plays them with the evidence-aware option
-    (:func:`modularhil.sim.evidence_episode.play_evidence`)."""
+    """Play trials (a count, or explicit indices) of one cell; one array per metric
+    (``evidence``: with the evidence-aware option, as in :func:`play_trials`)."""
     indices = range(trials) if isinstance(trials, int) else trials
     horizon = horizon_for(setting)
     cols: dict[str, list[float]] = {m: [] for m in METRICS}
     lts = [LogicTrial(sample_trial(setting, seed, k)) for k in indices]
-    if evidence:
-        from modularhil.sim.evidence_episode import play_evidence
-
-        outcomes = [play_evidence(lt, selector, algorithm, horizon, workload) for lt in lts]
-    else:
-        outcomes = play_trials(lts, selector, algorithm, horizon, workload)
+    outcomes = play_trials(lts, selector, algorithm, horizon, workload, evidence)
     for k, outcome in zip(indices, outcomes, strict=True):
         for m, v in TrialResult(k, outcome).metrics().items():
             cols[m].append(v)
