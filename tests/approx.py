@@ -12,7 +12,9 @@ REL = 1e-3
 ABS = 1e-6
 
 
-def differences(a: Any, b: Any, *, rel: float = REL, abs_: float = ABS, path: str = "") -> list[str]:
+def differences(
+    a: Any, b: Any, *, rel: float = REL, abs_: float = ABS, path: str = ""
+) -> list[str]:
     """Where two nested structures (dicts, lists, numbers, strings) differ: numbers
     within ``rel``/``abs_`` of each other count as equal, everything else must be."""
     if isinstance(a, bool) or isinstance(b, bool):
@@ -20,7 +22,11 @@ def differences(a: Any, b: Any, *, rel: float = REL, abs_: float = ABS, path: st
     if isinstance(a, int | float) and isinstance(b, int | float):
         if math.isnan(a) and math.isnan(b):
             return []
-        return [] if math.isclose(a, b, rel_tol=rel, abs_tol=abs_) else [f"{path or '.'}: {a!r} != {b!r}"]
+        return (
+            []
+            if math.isclose(a, b, rel_tol=rel, abs_tol=abs_)
+            else [f"{path or '.'}: {a!r} != {b!r}"]
+        )
     if isinstance(a, Mapping) and isinstance(b, Mapping):
         if set(a) != set(b):
             return [f"{path or '.'}: keys {sorted(map(str, a))} != {sorted(map(str, b))}"]
@@ -29,8 +35,10 @@ def differences(a: Any, b: Any, *, rel: float = REL, abs_: float = ABS, path: st
             out += differences(a[k], b[k], rel=rel, abs_=abs_, path=f"{path}.{k}")
         return out
     if (
-        isinstance(a, Sequence) and isinstance(b, Sequence)
-        and not isinstance(a, str) and not isinstance(b, str)
+        isinstance(a, Sequence)
+        and isinstance(b, Sequence)
+        and not isinstance(a, str)
+        and not isinstance(b, str)
     ):
         if len(a) != len(b):
             return [f"{path or '.'}: length {len(a)} != {len(b)}"]

@@ -7,7 +7,7 @@ from __future__ import annotations
 from modularhil.feeding.execution import correct_parameters
 from modularhil.feeding.foods import FOODS
 from modularhil.feeding.plate import generate_plate
-from modularhil.interfaces.session import SessionSpec
+from modularhil.feeding.session import SessionSpec
 
 
 class Crash(BaseException):

@@ -15,7 +15,7 @@ from typer.testing import CliRunner
 
 import modularhil.cli as cli_module
 from modularhil.cli import app
-from modularhil.cli_options import MAX_EVIDENCE_MODULES, MAX_MODULES
+from modularhil.cli.options import MAX_EVIDENCE_MODULES, MAX_MODULES
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 runner = CliRunner()
@@ -362,8 +362,8 @@ def test_reproduce_out_must_be_a_folder(tmp_path):
 
 
 def test_simulate_chunks_give_the_same_trials_as_one_run():
-    from modularhil.cli_experiments import trial_chunks
-    from modularhil.experiments.methods import Method
+    from modularhil.cli.synthetic import trial_chunks
+    from modularhil.method import Method
     from modularhil.sim.engine import run_trials
     from modularhil.sim.generator import WorldSetting
 
@@ -408,7 +408,7 @@ def test_simulate_evidence_has_the_plain_keys_and_matches_the_study_engine():
     from dataclasses import asdict
 
     from modularhil.experiments.cells import play_world
-    from modularhil.experiments.methods import Method
+    from modularhil.method import Method
     from modularhil.sim.generator import WorldSetting
 
     world = WorldSetting(c_high=0.7, c_low=0.4)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from modularhil.driver import drive
-from modularhil.experiments.methods import Method
+from modularhil.method import Method
 from modularhil.sim.engine import LogicEpisode, LogicTrial, horizon_for
 from modularhil.sim.evidence_episode import EvidenceEpisode, KnownFailureGuard
 from modularhil.sim.generator import WorldSetting, sample_trial

@@ -11,8 +11,8 @@ from typer.testing import CliRunner
 
 from modularhil.cli import app
 from modularhil.experiments.grids import FIGURE_NAMES, cells_for
-from modularhil.experiments.methods import Method
 from modularhil.experiments.runner import run_cells
+from modularhil.method import Method
 from modularhil.sim.generator import WorldSetting
 
 runner = CliRunner()

@@ -9,8 +9,8 @@ import pytest
 from feeding_fakes import fake_backends, fake_confidences
 
 from modularhil.events import ExecutionEvent, ForwardPass, QueryEvent
+from modularhil.feeding.belief import ChainEvidence, differs
 from modularhil.feeding.confidence import MODULES
-from modularhil.feeding.evidence import ChainEvidence, differs
 from modularhil.feeding.study import StudyConfig, run_study
 from modularhil.view import SelectionView
 

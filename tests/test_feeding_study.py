@@ -11,8 +11,8 @@ from feeding_fakes import FixedFood, fake_backends, fake_confidences
 from typer.testing import CliRunner
 
 from modularhil.cli import app
-from modularhil.feeding.sessionlog import SessionLog
 from modularhil.feeding.study import StudyConfig, counterbalanced, run_study
+from modularhil.interfaces.sessionlog import SessionLog
 
 
 def small(**kw):

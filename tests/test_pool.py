@@ -73,8 +73,17 @@ def test_pool_workers_exit_when_the_parent_is_killed(tmp_path):
 
 def test_reproduce_workers_exit_when_reproduce_is_killed(tmp_path):
     exe = Path(sys.executable).with_name("modularhil")
-    cmd = [str(exe), "reproduce", "--out", str(tmp_path / "r"), "--workers", "2",
-           "--only", "num-modules", "--no-beyond"]
+    cmd = [
+        str(exe),
+        "reproduce",
+        "--out",
+        str(tmp_path / "r"),
+        "--workers",
+        "2",
+        "--only",
+        "num-modules",
+        "--no-beyond",
+    ]
     left = kill_and_watch(cmd, 2, tmp_path)
     for w in left:
         os.kill(w, signal.SIGKILL)

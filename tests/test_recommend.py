@@ -5,7 +5,6 @@ from typer.testing import CliRunner
 
 from modularhil import chain
 from modularhil.cli import app
-from modularhil.experiments.methods import Method
 from modularhil.experiments.recommend import (
     Scores,
     neighbours,
@@ -15,6 +14,7 @@ from modularhil.experiments.recommend import (
     world_from_graph,
 )
 from modularhil.graph import STATE, Gate, Module, ModuleGraph
+from modularhil.method import Method
 from modularhil.sim.generator import WorldSetting
 
 runner = CliRunner()
@@ -99,8 +99,8 @@ def test_recommend_cli_json_and_errors(tmp_path):
 def test_beyond_methods_are_candidates_and_win_where_confidences_overlap():
     import pytest
 
-    from modularhil.experiments.methods import Method
     from modularhil.experiments.recommend import candidates, recommend
+    from modularhil.method import Method
     from modularhil.sim.generator import WorldSetting
 
     with pytest.raises(ValueError, match="evidence-aware"):

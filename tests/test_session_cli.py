@@ -8,10 +8,10 @@ import pytest
 from session_players import Crash, ScriptedPerson
 from typer.testing import CliRunner
 
-import modularhil.cli_session as cli_session
+import modularhil.cli.session as cli_session
 from modularhil.cli import app
-from modularhil.feeding.sessionlog import SessionLog
-from modularhil.interfaces.session import SessionSpec
+from modularhil.feeding.session import SessionSpec
+from modularhil.interfaces.sessionlog import SessionLog
 
 NEVER = ["feeding", "run", "--plate", "savory-salad", "--method", "never", "--bites", "2"]
 
@@ -25,7 +25,10 @@ def run(*args, input=None):
     [
         (["--plate", "pizza", "--method", "ours"], "unknown plate 'pizza'"),
         (["--plate", "savory-salad", "--method", "sometimes"], "unknown method 'sometimes'"),
-        (["--plate", "savory-salad", "--method", "ours", "--interface", "fax"], "unknown interface"),
+        (
+            ["--plate", "savory-salad", "--method", "ours", "--interface", "fax"],
+            "unknown interface",
+        ),
         (["--resume", "nope"], "nothing to resume"),
         (["--plate", "savory-salad", "--method", "ours", "--bites", "0"], "bites and attempts"),
     ],
@@ -85,15 +88,17 @@ def test_resume_answers_through_the_recorded_interface(tmp_path, monkeypatch):
 
     def interface(kind, host, port, token, images):
         kinds.append(kind)
-        spec = SessionSpec(id="W", participant="P01", plate="savory-salad", method="always",
-                           bites=1)
+        spec = SessionSpec(
+            id="W", participant="P01", plate="savory-salad", method="always", bites=1
+        )
         return ScriptedPerson(spec, crash_at_ask=1 if len(kinds) == 1 else None)
 
     monkeypatch.setattr(cli_session, "_interface", interface)
     always = ["feeding", "run", "--plate", "savory-salad", "--method", "always", "--bites", "1"]
     with pytest.raises(Crash):
         CliRunner().invoke(
-            app, [*always, "--interface", "web", "--session", "W", "--db", str(db)],
+            app,
+            [*always, "--interface", "web", "--session", "W", "--db", str(db)],
             catch_exceptions=False,
         )
     r = run("feeding", "run", "--resume", "W", "--db", str(db))
@@ -121,7 +126,10 @@ def test_a_negative_seed_is_one_clear_line(tmp_path, command):
     out = tmp_path / "out"
     r = subprocess.run(
         [sys.executable, "-m", "modularhil", *command, "--seed", "-1"],
-        capture_output=True, text=True, cwd=tmp_path, timeout=120,
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=120,
     )
     text = r.stdout + r.stderr
     assert r.returncode != 0 and "Traceback" not in text

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 from session_players import trace
 
-from modularhil.feeding.sessionlog import SessionLog
+from modularhil.interfaces.sessionlog import SessionLog
 
 EXE = [sys.executable, "-m", "modularhil"]
 ARGS = [

@@ -13,7 +13,7 @@ import httpx
 import pytest
 from session_players import trace
 
-from modularhil.feeding.sessionlog import SessionLog
+from modularhil.interfaces.sessionlog import SessionLog
 
 EXE = [sys.executable, "-m", "modularhil"]
 

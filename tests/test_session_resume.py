@@ -11,8 +11,8 @@ from session_players import Crash, ScriptedPerson, trace
 from modularhil.feeding.backends.offline import load_offline_backends
 from modularhil.feeding.confidence import ModuleConfidences
 from modularhil.feeding.pipeline import Backends
-from modularhil.feeding.sessionlog import SessionLog
-from modularhil.interfaces.session import ResumeError, SessionSpec, load_spec, run_session
+from modularhil.feeding.session import ResumeError, SessionSpec, load_spec, run_session
+from modularhil.interfaces.sessionlog import SessionLog
 
 
 @pytest.fixture(scope="module")

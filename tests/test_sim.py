@@ -147,7 +147,7 @@ def _same(o, o2):
 
 @pytest.mark.parametrize("structure", STRUCTURES)
 def test_batched_engine_equals_one_episode_at_a_time(structure):
-    from modularhil.experiments.methods import Method
+    from modularhil.method import Method
     from modularhil.sim.batched import run_batch, supports
 
     worlds = [

@@ -10,9 +10,9 @@ import pytest
 from scipy.stats import wilcoxon as scipy_wilcoxon
 
 from modularhil.events import ExecutionEvent
-from modularhil.feeding.sessionlog import SessionLog
-from modularhil.study.analysis import per_plate, summarise, wilcoxon
-from modularhil.study.charts import bar_chart
+from modularhil.feeding.analysis.charts import bar_chart
+from modularhil.feeding.analysis.statistics import per_plate, summarise, wilcoxon
+from modularhil.interfaces.sessionlog import SessionLog
 
 
 def bites(participant, method, plate, outcomes):

@@ -14,10 +14,10 @@ from scipy.stats import wilcoxon as scipy_wilcoxon
 from typer.testing import CliRunner
 
 from modularhil.cli import app
-from modularhil.feeding.sessionlog import SessionLog
-from modularhil.study.analysis import subjective, summarise
-from modularhil.study.charts import _levels
-from modularhil.study.report import ReportError, study_report
+from modularhil.feeding.analysis.charts import _levels
+from modularhil.feeding.analysis.report import ReportError, study_report
+from modularhil.feeding.analysis.statistics import subjective, summarise
+from modularhil.interfaces.sessionlog import SessionLog
 
 # (participant, method, plate) -> bites as (success, queries, executions)
 BITES = {

@@ -2,10 +2,10 @@ import numpy as np
 import pytest
 
 from modularhil import GraphQuery, RecoveryLoop, chain, make_algorithm
+from modularhil.feeding.workload import BITE_ACQUISITION_TYPES, bite_acquisition_workload
 from modularhil.graph import PastQuery
 from modularhil.sim.logic_world import LogicWorld
 from modularhil.workload import (
-    BITE_ACQUISITION_TYPES,
     ConstantWorkload,
     HistoryAwareWorkload,
     QueryType,
@@ -13,7 +13,6 @@ from modularhil.workload import (
     TimedQuery,
     WorkloadRating,
     bind,
-    bite_acquisition_workload,
     load_workload,
 )
 

@@ -43,6 +43,37 @@ class EpisodeWorld(Protocol):
         ...
 
 
+class RecoveryPolicy(Protocol):
+    """Both decisions of a round: which module to ask about now, or None to act; and,
+    after an answer, whether to stop asking. A selector with a querying algorithm
+    (:class:`SelectThenAsk`) is one such policy; a planner that weighs both at once
+    is another."""
+
+    def next_query(self, state: RoundState, view: SelectionView) -> int | None: ...
+
+    def stop_after_query(self, state: RoundState, view: SelectionView) -> bool: ...
+
+
+class SelectThenAsk:
+    """The paper's policy: the selector names a module, the algorithm decides whether."""
+
+    __slots__ = ("algorithm", "selector")
+
+    def __init__(self, selector: ModuleSelector, algorithm: QueryingAlgorithm) -> None:
+        self.selector = selector
+        self.algorithm = algorithm
+
+    def next_query(self, state: RoundState, view: SelectionView) -> int | None:
+        m = self.selector.select(view)
+        return m if m is not None and self.algorithm.ask(state, view, m) else None
+
+    def stop_after_query(self, state: RoundState, view: SelectionView) -> bool:
+        return self.algorithm.stop_after_query(state, view)
+
+    def __repr__(self) -> str:
+        return f"SelectThenAsk({self.selector!r}, {self.algorithm!r})"
+
+
 @dataclass(frozen=True, slots=True)
 class Outcome:
     """How an episode ended, with the paper's per-trial counts."""
@@ -65,6 +96,16 @@ def drive(
     max_executions: int | None = None,
 ) -> Outcome:
     """Play one episode on ``world`` with ``selector`` and ``algorithm``."""
+    return drive_policy(world, SelectThenAsk(selector, algorithm), horizon, max_executions)
+
+
+def drive_policy(
+    world: EpisodeWorld,
+    policy: RecoveryPolicy,
+    horizon: int,
+    max_executions: int | None = None,
+) -> Outcome:
+    """Play one episode on ``world``, every decision taken by ``policy``."""
     clock = time.perf_counter
     executions = failed = queries = 0
     query_cost = compute_total = 0.0
@@ -79,10 +120,9 @@ def drive(
         while world.t < horizon:
             tic = clock()
             v = world.view()
-            m = selector.select(v)
-            go = m is not None and algorithm.ask(RoundState(executions, round_queries), v, m)
+            m = policy.next_query(RoundState(executions, round_queries), v)
             compute += clock() - tic
-            if not go or m is None:
+            if m is None:
                 break
             cost = float(v.cost[m])
             answered = world.query(m, cost, compute)
@@ -94,7 +134,7 @@ def drive(
             query_cost += cost
             round_queries += 1
             tic = clock()
-            stop = algorithm.stop_after_query(RoundState(executions, round_queries), world.view())
+            stop = policy.stop_after_query(RoundState(executions, round_queries), world.view())
             compute += clock() - tic
             if stop:
                 break

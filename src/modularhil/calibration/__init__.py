@@ -6,7 +6,7 @@ conformal, isotonic and temperature calibration go beyond it (its discussion nam
 them as future work). :mod:`~modularhil.calibration.metrics` measures reliability.
 """
 
-from modularhil.calibration.base import Calibrator, NotFittedError, load_calibrator
+from modularhil.calibration.base import Calibrator, NotFittedError
 from modularhil.calibration.conformal import ConformalCalibrator
 from modularhil.calibration.dataset import (
     CalibrationDataError,
@@ -17,6 +17,7 @@ from modularhil.calibration.dataset import (
 )
 from modularhil.calibration.intervals import IntervalCalibrator
 from modularhil.calibration.isotonic import IsotonicCalibrator
+from modularhil.calibration.loading import CALIBRATORS, load_calibrator
 from modularhil.calibration.mc_dropout import (
     MCDropoutResult,
     mc_dropout,
@@ -25,11 +26,6 @@ from modularhil.calibration.mc_dropout import (
 )
 from modularhil.calibration.metrics import brier_score, expected_calibration_error, reliability_bins
 from modularhil.calibration.temperature import TemperatureCalibrator
-
-CALIBRATORS: dict[str, type[Calibrator]] = {
-    c.method: c
-    for c in (IntervalCalibrator, ConformalCalibrator, IsotonicCalibrator, TemperatureCalibrator)
-}
 
 __all__ = [
     "CALIBRATORS",

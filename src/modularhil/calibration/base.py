@@ -71,18 +71,3 @@ class Calibrator(ABC):
         if not np.all(np.isfinite(s)):
             raise ValueError("scores must be finite numbers")
         return s
-
-
-def load_calibrator(source: str | Path | Mapping[str, Any]) -> Calibrator:
-    """A calibrator saved with :meth:`Calibrator.save` (or its ``to_dict`` data)."""
-    from modularhil.calibration import CALIBRATORS
-
-    data = source if isinstance(source, Mapping) else json.loads(Path(source).read_text())
-    method = data.get("method")
-    if method not in CALIBRATORS:
-        raise ValueError(
-            f"unknown calibration method {method!r} (choose from {', '.join(CALIBRATORS)})"
-        )
-    cal = CALIBRATORS[method].from_params(data["params"], data.get("direction", "higher"))
-    cal.module = str(data.get("module", ""))
-    return cal

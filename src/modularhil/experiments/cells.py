@@ -12,7 +12,7 @@ import json
 from dataclasses import asdict
 from typing import Any
 
-from modularhil.experiments.methods import Method
+from modularhil.method import Method
 from modularhil.sim.engine import METRICS, LogicTrial, TrialResult, horizon_for, play_trials
 from modularhil.sim.generator import WorldSetting, sample_trial
 

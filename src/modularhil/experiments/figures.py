@@ -21,7 +21,7 @@ from matplotlib.axes import Axes
 
 from modularhil.experiments.cells import METHOD_COLUMNS, WORLD_COLUMNS, WORLD_FIELDS
 from modularhil.experiments.grids import FIG4, FIGURES, FigureSpec, Row
-from modularhil.experiments.methods import ALGORITHM_LABELS, SELECTOR_LABELS, Method
+from modularhil.method import ALGORITHM_LABELS, SELECTOR_LABELS, Method
 from modularhil.sim.engine import METRICS
 from modularhil.sim.generator import WorldSetting
 

@@ -12,7 +12,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass, replace
 from typing import Any
 
-from modularhil.experiments.methods import Method
+from modularhil.method import Method
 from modularhil.sim.generator import STRUCTURES, WorldSetting
 
 DEFAULT_WORLD = WorldSetting()

@@ -17,8 +17,8 @@ from dataclasses import asdict, dataclass, replace
 import numpy as np
 
 from modularhil.experiments.cells import play_world
-from modularhil.experiments.methods import Method
 from modularhil.graph import Gate, ModuleGraph
+from modularhil.method import Method
 from modularhil.sim.generator import WorldSetting
 
 DEFAULT_ORDER = ("task_cost", "total_timesteps", "query_cost", "failed_attempts")

@@ -23,7 +23,7 @@ from modularhil.experiments.grids import (
     FIGURES,
     HETERO_PAIRS,
 )
-from modularhil.experiments.methods import ALGORITHM_LABELS, SELECTOR_LABELS, Method
+from modularhil.method import ALGORITHM_LABELS, SELECTOR_LABELS, Method
 from modularhil.sim.generator import STRUCTURES, WorldSetting
 
 SUPPORTED, PARTLY, NOT, UNTESTED = "supported", "partly supported", "not supported", "not tested"
@@ -167,7 +167,9 @@ def quc_wa_slowest(n: Numbers) -> Verdict:
     others = ("execute-first", "query-then-execute", "quc")
     t = {a: n.time_ms(TIMING_WORLD, A(a)) for a in (*others, "quc-wa")}
     verdict = _timing_verdict(_slower(t["quc-wa"], t[a]) for a in others)
-    ev = "N = 100, ms per trial: " + ", ".join(f"{ALGORITHM_LABELS[a]} {v:.4f}" for a, v in t.items())
+    ev = "N = 100, ms per trial: " + ", ".join(
+        f"{ALGORITHM_LABELS[a]} {v:.4f}" for a, v in t.items()
+    )
     return verdict, ev
 
 

@@ -18,8 +18,8 @@ from typing import Any
 import pandas as pd
 
 from modularhil.experiments.cells import cell_key, play_world
-from modularhil.experiments.methods import Method
 from modularhil.experiments.store import read_cells, write_cell
+from modularhil.method import Method
 from modularhil.pool import process_pool
 from modularhil.sim.generator import WorldSetting
 

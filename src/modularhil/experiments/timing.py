@@ -17,7 +17,7 @@ import numpy as np
 
 from modularhil.experiments.cells import play_world
 from modularhil.experiments.figures import Summary
-from modularhil.experiments.methods import Method
+from modularhil.method import Method
 from modularhil.sim.generator import WorldSetting
 
 REPEATS = 5

@@ -60,10 +60,10 @@ from modularhil.feeding.confidence import MODULES, ModuleConfidences, variance_s
 from modularhil.feeding.embedding import CachedEmbedder, FoodEmbedder
 from modularhil.feeding.foods import FOODS, PLATES, SKILLS
 from modularhil.feeding.memo import Memo, content_key
+from modularhil.feeding.workload import BITE_ACQUISITION_TYPES, bite_acquisition_workload
 from modularhil.graph import ModuleGraph, chain
 from modularhil.recovery import ModuleOutput, ModulePolicy, Query
-from modularhil.workload import WorkloadModel, bind, bite_acquisition_workload
-from modularhil.workload.defaults import BITE_ACQUISITION_TYPES
+from modularhil.workload import WorkloadModel, bind
 
 FAULT_RATE = 0.9
 FAULTY_CONFIDENCE = 0.65

@@ -29,15 +29,15 @@ import numpy as np
 
 from modularhil.events import Event
 from modularhil.feedback import FeedbackStore
+from modularhil.feeding.belief import ChainEvidence
 from modularhil.feeding.confidence import ModuleConfidences
 from modularhil.feeding.embedding import CachedEmbedder, FoodEmbedder
-from modularhil.feeding.evidence import ChainEvidence
 from modularhil.feeding.execution import PlateExecutor
 from modularhil.feeding.foods import PLATES
 from modularhil.feeding.participant import ParticipantProfile, SimulatedParticipant, sample_profiles
 from modularhil.feeding.pipeline import Backends, BiteAcquisition, CachedBackends
 from modularhil.feeding.plate import Plate, generate_plate
-from modularhil.feeding.sessionlog import SessionLog
+from modularhil.interfaces.sessionlog import SessionLog
 from modularhil.querying import KnownFailureGuard, QueryingAlgorithm, make_algorithm
 from modularhil.recovery import Executor, Human, Query, RecoveryLoop
 from modularhil.selectors import GraphQuery, ModuleSelector, make_selector
@@ -185,7 +185,7 @@ def play_plate(
 ) -> list[dict[str, Any]]:
     """Acquire ``bites`` items from ``plate``, one recovery episode each (an acquired
     item leaves the plate). ``rng_for(bite, stream)`` seeds the world's noise.
-    ``evidence``: the evidence-aware option (:mod:`modularhil.feeding.evidence`).
+    ``evidence``: the evidence-aware option (:mod:`modularhil.feeding.belief`).
     ``wrap_executor(bite, executor)`` may wrap the robot's executions (e.g. to tell
     the person what it is doing)."""
     graph = pipeline.graph(cost_scale)

@@ -3,6 +3,13 @@ that show them (tablet web app, voice, terminal). Applications of the core: the
 session runner hands each :class:`~modularhil.recovery.Query` to an
 :class:`Interface` through :class:`InterfaceHuman`."""
 
+from modularhil.feeding.session import (
+    ResumeError,
+    SessionResult,
+    SessionSpec,
+    load_spec,
+    run_session,
+)
 from modularhil.interfaces.base import (
     STATUSES,
     Interface,
@@ -15,13 +22,6 @@ from modularhil.interfaces.questions import (
     Question,
     make_question,
     normalise_food,
-)
-from modularhil.interfaces.session import (
-    ResumeError,
-    SessionResult,
-    SessionSpec,
-    load_spec,
-    run_session,
 )
 from modularhil.interfaces.terminal import TerminalInterface
 

@@ -6,8 +6,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from modularhil.feeding.sessionlog import LIKERT
 from modularhil.interfaces.questions import AnswerError
+from modularhil.interfaces.sessionlog import LIKERT
 
 QUESTIONS: dict[str, tuple[str, str]] = {
     "mental_physical_demand": (

@@ -12,15 +12,13 @@ from modularhil.workload.base import (
     TimedQuery,
     WorkloadModel,
     bind,
-    load_workload,
 )
 from modularhil.workload.constant import ConstantWorkload
-from modularhil.workload.defaults import BITE_ACQUISITION_TYPES, bite_acquisition_workload
 from modularhil.workload.history import HistoryAwareWorkload, WorkloadRating
+from modularhil.workload.loading import load_workload
 from modularhil.workload.table import TableWorkload
 
 __all__ = [
-    "BITE_ACQUISITION_TYPES",
     "RESPONSES",
     "ConstantWorkload",
     "HistoryAwareWorkload",
@@ -30,6 +28,5 @@ __all__ = [
     "WorkloadModel",
     "WorkloadRating",
     "bind",
-    "bite_acquisition_workload",
     "load_workload",
 ]

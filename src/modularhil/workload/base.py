@@ -75,23 +75,6 @@ class WorkloadModel(ABC):
         os.replace(tmp, p)
 
 
-def load_workload(source: str | Path | Mapping[str, Any]) -> WorkloadModel:
-    """A model from :meth:`WorkloadModel.to_dict` data or a JSON file of it."""
-    from modularhil.workload.constant import ConstantWorkload
-    from modularhil.workload.history import HistoryAwareWorkload
-    from modularhil.workload.table import TableWorkload
-
-    data = source if isinstance(source, Mapping) else json.loads(Path(source).read_text())
-    kinds: dict[str, Any] = {
-        c.kind: c for c in (ConstantWorkload, TableWorkload, HistoryAwareWorkload)
-    }
-    kind = data.get("kind")
-    if kind not in kinds:
-        raise ValueError(f"unknown workload model kind {kind!r} (choose from {', '.join(kinds)})")
-    model: WorkloadModel = kinds[kind].from_dict(data)
-    return model
-
-
 def bind(
     model: WorkloadModel, module_types: Mapping[str, QueryType]
 ) -> dict[str, QueryCostFunction]:

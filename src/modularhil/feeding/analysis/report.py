@@ -21,7 +21,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from modularhil.study.analysis import ALPHA, METRICS, SUBJECTIVE, per_plate, subjective, summarise
+from modularhil.feeding.analysis.statistics import (
+    ALPHA,
+    METRICS,
+    SUBJECTIVE,
+    per_plate,
+    subjective,
+    summarise,
+)
 
 SESSION_COLUMNS = ("id", "study", "participant", "method", "plate", "heterogeneity", "status")
 BITE_COLUMNS = ("session", "bite", "success", "queries", "executions")
@@ -291,7 +298,7 @@ def _files_of(previous: Path) -> set[str]:
 
 def _charts(out: Path, name: str, result: Mapping[str, Any], single: bool) -> dict[str, str]:
     """Objective and (if anyone answered) subjective charts; file names -> kind."""
-    from modularhil.study.charts import bar_chart
+    from modularhil.feeding.analysis.charts import bar_chart
 
     labels = method_labels(result["methods"])
     suffix = "" if single else "-" + _slug(name)

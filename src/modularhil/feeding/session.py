@@ -36,10 +36,10 @@ from modularhil.feeding.embedding import CachedEmbedder, FoodEmbedder
 from modularhil.feeding.foods import PLATES
 from modularhil.feeding.pipeline import Backends, BiteAcquisition
 from modularhil.feeding.plate import Plate, generate_plate
-from modularhil.feeding.sessionlog import SessionLog
 from modularhil.feeding.study import METHODS, bite_rng, build_method, plate_seed, play_plate
 from modularhil.interfaces.base import Interface, InterfaceHuman, TimeoutPolicy
 from modularhil.interfaces.questions import Question
+from modularhil.interfaces.sessionlog import SessionLog
 from modularhil.recovery import Executor, Human, NoAnswer, Query
 from modularhil.sqlitefiles import remove_database
 

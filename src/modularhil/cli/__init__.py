@@ -18,7 +18,7 @@ from rich.markup import escape
 from rich.table import Table
 from typer.core import TyperGroup
 
-from modularhil.cli_options import (
+from modularhil.cli.options import (
     MAX_TRIALS,
     AlgorithmOpt,
     EpsOpt,
@@ -465,10 +465,10 @@ def main() -> None:
 
 
 # The synthetic-study commands register themselves on ``app``.
-from modularhil import (  # noqa: E402, F401
-    cli_calibrate,
-    cli_experiments,
-    cli_feeding,
-    cli_session,
-    cli_study,
+from modularhil.cli import (  # noqa: E402, F401
+    analysis,
+    calibrate,
+    feeding,
+    session,
+    synthetic,
 )

@@ -10,7 +10,7 @@ from typing import Annotated, Any
 import typer
 
 from modularhil.cli import app, err, fail, out, output_folder, progress_bar
-from modularhil.cli_options import (
+from modularhil.cli.options import (
     DEFAULT_LOW,
     MAX_EVIDENCE_MODULES,
     MAX_MODULES,
@@ -29,7 +29,7 @@ from modularhil.cli_options import (
     StructureOpt,
     TauOpt,
 )
-from modularhil.cli_options import parse_confidences as _parse_confidences
+from modularhil.cli.options import parse_confidences as _parse_confidences
 from modularhil.querying import ALGORITHMS
 from modularhil.selectors import BEYOND_SELECTORS, SELECTORS
 from modularhil.sim.engine import METRICS
@@ -140,7 +140,7 @@ def simulate(
     Trials depend only on the seed, the setting and their index, so the same seed
     gives the same trials for every selector and algorithm.
     """
-    from modularhil.experiments.methods import Method
+    from modularhil.method import Method
 
     high, lo = parse_confidences(confidences)
     k_low = low_for(low, modules)

@@ -11,7 +11,7 @@ from typing import Annotated, Any
 import typer
 
 from modularhil.cli import app, fail, out
-from modularhil.cli_options import JsonOpt
+from modularhil.cli.options import JsonOpt
 
 study_app = typer.Typer(
     help="Analyse logged feeding-study sessions (real or simulated): objective and "
@@ -52,7 +52,7 @@ def report(
         raise fail(
             "the study report needs scipy and matplotlib: pip install 'modularhil[feeding]'"
         ) from None
-    from modularhil.study.report import ReportError, study_report
+    from modularhil.feeding.analysis.report import ReportError, study_report
 
     target = out_dir if out_dir is not None else db.parent / "report"
     try:
@@ -71,8 +71,8 @@ def _print(summary: dict[str, Any]) -> None:
     from rich.markup import escape
     from rich.table import Table
 
-    from modularhil.study.analysis import METRICS, SUBJECTIVE
-    from modularhil.study.report import METRIC_NAMES, method_labels, p_text
+    from modularhil.feeding.analysis.report import METRIC_NAMES, method_labels, p_text
+    from modularhil.feeding.analysis.statistics import METRICS, SUBJECTIVE
 
     for w in summary["warnings"]:
         out.print(f"[yellow]warning:[/yellow] {escape(w)}")

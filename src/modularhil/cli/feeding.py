@@ -11,7 +11,7 @@ from typing import Annotated, Any
 import typer
 
 from modularhil.cli import app, fail, out, output_file, output_folder
-from modularhil.cli_options import JsonOpt, SeedOpt
+from modularhil.cli.options import JsonOpt, SeedOpt
 
 feeding_app = typer.Typer(
     help="Robot-assisted bite acquisition on the simulated plate world: the simulated "
@@ -117,11 +117,11 @@ def study(
 ) -> None:
     """The simulated user study: objective metrics per method, Wilcoxon tests, charts."""
     _need_feeding_extra()
+    from modularhil.feeding.analysis.statistics import METRICS, summarise
     from modularhil.feeding.foods import PLATES
-    from modularhil.feeding.sessionlog import SessionLog
     from modularhil.feeding.study import METHOD_LABELS, METHODS, StudyConfig, run_study
+    from modularhil.interfaces.sessionlog import SessionLog
     from modularhil.sqlitefiles import remove_database
-    from modularhil.study.analysis import METRICS, summarise
 
     try:
         config = StudyConfig(
@@ -183,7 +183,7 @@ def _write_outputs(
 ) -> None:
     import csv
 
-    from modularhil.study.charts import bar_chart
+    from modularhil.feeding.analysis.charts import bar_chart
 
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     with (out_dir / "bites.csv").open("w", newline="") as f:

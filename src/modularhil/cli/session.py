@@ -11,7 +11,7 @@ from typing import Annotated, Any
 import typer
 
 from modularhil.cli import app, fail, out, output_file
-from modularhil.cli_feeding import (
+from modularhil.cli.feeding import (
     CalibrationOpt,
     WeightsOpt,
     _backends,
@@ -19,7 +19,7 @@ from modularhil.cli_feeding import (
     _need_feeding_extra,
     feeding_app,
 )
-from modularhil.cli_options import SeedOpt
+from modularhil.cli.options import SeedOpt
 
 INTERFACES = ("web", "voice", "terminal")
 
@@ -166,14 +166,14 @@ def run_command(
 ) -> None:
     """Everything is checked before anything is written: a refused run leaves no file."""
     _need_feeding_extra()
-    from modularhil.feeding.sessionlog import SessionLog
-    from modularhil.interfaces.session import (
+    from modularhil.feeding.session import (
         ResumeError,
         SessionSpec,
         load_spec,
         run_session,
         session_state,
     )
+    from modularhil.interfaces.sessionlog import SessionLog
 
     if interface is not None and interface not in INTERFACES:
         raise fail(f"unknown interface {interface!r} (choose from {', '.join(INTERFACES)})")

@@ -1,14 +1,21 @@
-"""A method = one module selector + one querying algorithm (+ their parameters)."""
+"""A method: how a robot recovers, built from names in one place.
+
+A method is one module selector + one querying algorithm with their parameters
+(tau, lambda, eps) and the evidence-aware option; every command, study and grid
+names its methods this way and builds them with :meth:`Method.build` (or
+:meth:`Method.policy`, the pair as one :class:`~modularhil.driver.RecoveryPolicy`, the
+form a planner that decides both which module to ask and whether to ask takes).
+"""
 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
+from modularhil.driver import RecoveryPolicy, SelectThenAsk
 from modularhil.querying import ALGORITHMS, QueryingAlgorithm, make_algorithm
 from modularhil.selectors import (
     BEYOND_SELECTORS,
     SELECTORS,
-    GraphQuery,
     ModuleSelector,
     make_selector,
 )
@@ -44,7 +51,7 @@ class Method:
     eps: float = 1.0
     evidence: bool = False
     """The evidence-aware option (beyond the paper): posterior confidences and the
-    known-failure guard (:mod:`modularhil.sim.evidence_episode`)."""
+    known-failure guard (:class:`~modularhil.evidence_aware.EvidenceAware`)."""
 
     def __post_init__(self) -> None:
         if self.selector not in SELECTORS and self.selector not in BEYOND_SELECTORS:
@@ -58,8 +65,14 @@ class Method:
             )
 
     def build(self) -> tuple[ModuleSelector, QueryingAlgorithm]:
-        sel = GraphQuery(eps=self.eps) if self.selector == "graph" else make_selector(self.selector)
+        """A fresh selector and querying algorithm (eps goes to GraphQuery only)."""
+        params = {"eps": self.eps} if self.selector == "graph" else {}
+        sel = make_selector(self.selector, **params)
         return sel, make_algorithm(self.algorithm, tau=self.tau, lam=self.lam)
+
+    def policy(self) -> RecoveryPolicy:
+        """The selector and the algorithm as one policy for :func:`~modularhil.driver.drive`."""
+        return SelectThenAsk(*self.build())
 
     @property
     def label(self) -> str:

@@ -48,7 +48,7 @@ def bar_chart(
     formats: Sequence[str] = (),
 ) -> Path:
     """Write one figure (PNG or PDF by suffix) for ``metrics`` of a summary from
-    :func:`~modularhil.study.analysis.summarise`. ``ymax`` fixes the scale's top (5
+    :func:`~modularhil.feeding.analysis.statistics.summarise`. ``ymax`` fixes the scale's top (5
     for Likert answers) so panels compare; ``show_n`` puts each bar's n under its
     label (subjective items may differ in n); ``formats`` also saves the same figure
     with those suffixes (e.g. ``("pdf",)``)."""

@@ -23,7 +23,7 @@ from modularhil.calibration import (
 )
 from modularhil.calibration.base import Calibrator
 from modularhil.cli import app, fail, out, output_file, output_folder
-from modularhil.cli_options import JsonOpt, finite
+from modularhil.cli.options import JsonOpt, finite
 
 calibrate_app = typer.Typer(
     help="Calibrate module confidences: fit a calibrator, apply it, report its reliability.",

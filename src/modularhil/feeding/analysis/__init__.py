@@ -1,6 +1,6 @@
 """Analysis of feeding study sessions (simulated or real): metrics, tests, charts."""
 
-from modularhil.study.analysis import (
+from modularhil.feeding.analysis.statistics import (
     METRICS,
     SUBJECTIVE,
     per_plate,
