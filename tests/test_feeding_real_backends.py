@@ -49,7 +49,7 @@ from modularhil.feeding.backends.vlm import (
     ranked_from_top_logprobs,
 )
 from modularhil.feeding.foods import FOODS, SKILLS
-from modularhil.feeding.png import encode_png
+from modularhil.images import encode_png
 
 
 @pytest.fixture(autouse=True)

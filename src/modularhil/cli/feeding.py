@@ -265,7 +265,7 @@ def demo(
     from modularhil.feeding.participant import SimulatedParticipant, sample_profiles
     from modularhil.feeding.pipeline import BiteAcquisition
     from modularhil.feeding.plate import generate_plate
-    from modularhil.feeding.png import write_png
+    from modularhil.images import write_png
     from modularhil.feeding.study import METHOD_LABELS, METHODS, build_method, play_plate
 
     if plate not in PLATES:
@@ -425,7 +425,7 @@ def plate_image(
     """Render one plate of the simulated world as a PNG (with its items listed)."""
     from modularhil.feeding.foods import PLATES
     from modularhil.feeding.plate import generate_plate
-    from modularhil.feeding.png import write_png
+    from modularhil.images import write_png
 
     if name not in PLATES:
         raise fail(f"unknown plate {name!r} (choose from {', '.join(PLATES)})")

@@ -19,7 +19,7 @@ from modularhil.feeding.participant import (
 )
 from modularhil.feeding.pipeline import Backends, BiteAcquisition
 from modularhil.feeding.plate import Item, Plate, generate_plate
-from modularhil.feeding.png import write_png
+from modularhil.images import write_png
 
 __all__ = [
     "FOODS",

@@ -20,7 +20,7 @@ import numpy as np
 
 from modularhil.feeding.foods import FOODS, SKILLS
 from modularhil.feeding.plate import Box, Item, Plate
-from modularhil.feeding.png import write_png
+from modularhil.images import write_png
 
 Params = tuple[float, float, float, float]
 RESIDUAL_FAILURE = 0.05

@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 from typing import IO, Any
 
-from modularhil.feeding.png import write_png
+from modularhil.images import write_png
 from modularhil.interfaces.base import Status
 from modularhil.interfaces.questionnaire import ANCHORS, QUESTIONS
 from modularhil.interfaces.questions import AnswerError, Question, normalise_food

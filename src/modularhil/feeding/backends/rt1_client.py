@@ -46,7 +46,7 @@ import numpy.typing as npt
 from modularhil.feeding.backends.base import U8, Box, ParamsPrediction
 from modularhil.feeding.backends.errors import BackendError, post_json
 from modularhil.feeding.foods import SKILLS
-from modularhil.feeding.png import encode_png
+from modularhil.images import encode_png
 
 F64 = npt.NDArray[np.float64]
 PredictFn = Callable[[str, U8, Box, tuple[int, int], int], ParamsPrediction | npt.ArrayLike]

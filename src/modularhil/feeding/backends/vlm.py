@@ -31,7 +31,7 @@ import numpy as np
 from modularhil.feeding.backends.base import U8, Ranked, percentages
 from modularhil.feeding.backends.errors import BackendError, post_json
 from modularhil.feeding.foods import FOODS, SKILLS
-from modularhil.feeding.png import encode_png
+from modularhil.images import encode_png
 
 _STRIP = string.whitespace + string.punctuation
 

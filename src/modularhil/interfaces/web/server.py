@@ -47,7 +47,7 @@ from fastapi.staticfiles import StaticFiles
 from starlette.datastructures import Headers, QueryParams
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from modularhil.feeding.png import encode_png
+from modularhil.images import encode_png
 from modularhil.interfaces.base import Status
 from modularhil.interfaces.questions import AnswerError, Question
 from modularhil.interfaces.web.broker import Broker, NotOpenError
