@@ -8,10 +8,8 @@ import io
 import json
 import math
 import socket
-import struct
 import sys
 import threading
-import zlib
 from collections.abc import Iterator
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
@@ -38,7 +36,6 @@ from modularhil.feeding.backends.grounding_dino import (
 )
 from modularhil.feeding.backends.rt1_client import (
     RT1ParamsBackend,
-    decode_png,
     samples_to_prediction,
     serve_params_model,
 )
@@ -49,7 +46,7 @@ from modularhil.feeding.backends.vlm import (
     ranked_from_top_logprobs,
 )
 from modularhil.feeding.foods import FOODS, SKILLS
-from modularhil.images import encode_png
+from modularhil.images import decode_png, encode_png
 
 
 @pytest.fixture(autouse=True)
@@ -587,55 +584,30 @@ def test_rt1_bad_calls_and_bad_requests(rt1: tuple[Model, str]) -> None:
     assert model.calls == []
 
 
-def _png_with_filters(image: np.ndarray) -> bytes:
-    """An RGB PNG whose rows cycle through all five filter types (0..4)."""
-    h, w, _ = image.shape
-    a = image.astype(np.int64).reshape(h, w * 3)
-    out = bytearray()
-    for y in range(h):
-        kind = y % 5
-        prev = a[y - 1] if y else np.zeros(w * 3, np.int64)
-        left = np.concatenate([np.zeros(3, np.int64), a[y, :-3]])
-        up_left = np.concatenate([np.zeros(3, np.int64), prev[:-3]])
-        if kind == 0:
-            pred = np.zeros_like(prev)
-        elif kind == 1:
-            pred = left
-        elif kind == 2:
-            pred = prev
-        elif kind == 3:
-            pred = (left + prev) // 2
-        else:
-            p = left + prev - up_left
-            pa, pb, pc = abs(p - left), abs(p - prev), abs(p - up_left)
-            pred = np.where((pa <= pb) & (pa <= pc), left, np.where(pb <= pc, prev, up_left))
-        out += bytes([kind]) + ((a[y] - pred) & 0xFF).astype(np.uint8).tobytes()
-
-    def chunk(kind: bytes, data: bytes) -> bytes:
-        return (
-            struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
-        )
-
-    header = struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0)
-    return (
-        b"\x89PNG\r\n\x1a\n"
-        + chunk(b"IHDR", header)
-        + chunk(b"IDAT", zlib.compress(bytes(out)))
-        + chunk(b"IEND", b"")
-    )
-
-
-def test_decode_png_handles_every_filter_and_rgba() -> None:
+def test_rt1_server_reads_rgb_and_rgba_crops_and_refuses_grey(rt1: tuple[Model, str]) -> None:
+    """The reference server decodes with modularhil.images: any PNG filter, RGBA's
+    alpha dropped; a grey or broken PNG is a 400, not a crash."""
+    model, url = rt1
     image = _image(11, 13, seed=7)
-    np.testing.assert_array_equal(decode_png(encode_png(image)), image)
-    np.testing.assert_array_equal(decode_png(_png_with_filters(image)), image)
+
+    def request(png: bytes) -> dict[str, Any]:
+        return {
+            "skill": "skewer",
+            "image": base64.b64encode(png).decode(),
+            "box": [0, 0, 13, 11],
+            "image_size": [11, 13],
+        }
+
     for mode, pixels in [("RGB", image), ("RGBA", np.dstack([image, image[..., :1]]))]:
         buffer = io.BytesIO()
-        Image.fromarray(pixels).save(buffer, "PNG")
-        np.testing.assert_array_equal(decode_png(buffer.getvalue()), image, err_msg=mode)
-    grey = io.BytesIO()
-    Image.fromarray(image[..., 0]).save(grey, "PNG")
-    with pytest.raises(ValueError, match="only 8-bit RGB/RGBA"):
-        decode_png(grey.getvalue())
-    with pytest.raises(ValueError, match="not a PNG"):
-        decode_png(b"GIF89a")
+        Image.fromarray(pixels).save(buffer, "PNG", optimize=True)
+        post_json(url + "/predict", request(buffer.getvalue()), 5)
+        np.testing.assert_array_equal(model.calls[-1][1], image, err_msg=mode)
+    assert model.calls[-1][1].shape == (11, 13, 3)
+    for png, match in [
+        (encode_png(image[..., 0]), "RGB or RGBA"),
+        (encode_png(image)[:40], "not a readable PNG"),
+    ]:
+        with pytest.raises(BackendError, match=rf"HTTP 400.*{match}"):
+            post_json(url + "/predict", request(png), 5)
+    assert len(model.calls) == 2

@@ -7,19 +7,24 @@ import numpy as np
 import pandas as pd
 
 from modularhil.experiments.cells import WORLD_COLUMNS, WORLD_FIELDS
-from modularhil.experiments.figures import Summary
-from modularhil.experiments.report import (
-    CLAIMS,
+from modularhil.experiments.checks import (
     NOT,
     SUPPORTED,
-    TIMING_CELLS,
     TIMING_MARGIN,
     TIMING_TIE,
     Numbers,
     build_report,
     confidence_most_scalable,
+    evaluate,
     quc_wa_slowest,
 )
+from modularhil.experiments.claims import (
+    CLAIMS,
+    TIMING_CELLS,
+    ConfidenceMostScalable,
+    QucWaSlowest,
+)
+from modularhil.experiments.figures import Summary
 from modularhil.experiments.timing import repeated_timing
 
 
@@ -87,6 +92,11 @@ def test_repeated_timing_keeps_the_minimum_of_every_cell():
 
 def test_report_marks_the_timing_claims():
     timed = [c for c in CLAIMS if c.timing]
-    assert {c.check for c in timed} == {quc_wa_slowest, confidence_most_scalable}
+    assert {type(c.asserts) for c in timed} == {QucWaSlowest, ConfidenceMostScalable}
+    n = Numbers(summary_with_times(BASE))
+    assert [evaluate(c.asserts, n) for c in timed] == [
+        quc_wa_slowest(n),
+        confidence_most_scalable(n),
+    ]
     text = build_report(summary_with_times(BASE), 100, 0, None, ["num-modules"])
     assert text.count("timing-dependent:") == len(timed)

@@ -20,17 +20,20 @@ from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from modularhil.driver import drive
-from modularhil.pool import process_pool
-from modularhil.querying import make_algorithm
-from modularhil.selectors import GraphQuery, HybridQuery, ModuleSelector, ValueOfInformation
-from modularhil.sim.engine import LogicEpisode, LogicTrial, TrialResult, horizon_for
-from modularhil.sim.evidence_episode import play_evidence
-from modularhil.sim.generator import STRUCTURES, WorldSetting, sample_trial
+from modularhil.experiments.cells import play_world
+from modularhil.method import Method
+from modularhil.pool import run_jobs
+from modularhil.sim.generator import STRUCTURES, WorldSetting
 
 OVERLAP = ((1.0, 0.1), (0.9, 0.2), (0.8, 0.3), (0.7, 0.4), (0.6, 0.5))
 EXPERTS = (1.0, 0.8, 0.6)
-METHODS = ("paper", "evidence", "evidence-voi", "hybrid")
+METHODS: dict[str, Method] = {
+    "paper": Method("graph", "quc-wa"),
+    "evidence": Method("graph", "quc-wa", evidence=True),
+    "evidence-voi": Method("voi", "quc-wa", evidence=True),
+    "hybrid": Method("hybrid", "quc-wa"),
+}
+"""The compared methods by their short name (the rows' ``method`` column)."""
 LABELS = {
     "paper": "GraphQuery + QUC-WA (paper)",
     "evidence": "GraphQuery + QUC-WA, evidence-aware",
@@ -57,40 +60,16 @@ class BeyondGrid:
         ]
 
 
-def play_method(lt: LogicTrial, method: str, horizon: int) -> Any:
-    selector: ModuleSelector = {
-        "paper": GraphQuery,
-        "hybrid": HybridQuery,
-        "evidence": GraphQuery,
-        "evidence-voi": ValueOfInformation,
-    }[method]()
-    if method in ("paper", "hybrid"):
-        return drive(LogicEpisode(lt), selector, make_algorithm("quc-wa"), horizon)
-    return play_evidence(lt, selector, make_algorithm("quc-wa"), horizon)
-
-
-def play_beyond_world(world: dict[str, Any], trials: int, seed: int) -> list[dict[str, Any]]:
-    """Rows for one world: every method on the same ``trials`` trials."""
-    w = WorldSetting(**world)
-    horizon = horizon_for(w)
-    rows = []
-    for k in range(trials):
-        lt = LogicTrial(sample_trial(w, seed, k))
-        for m in METHODS:
-            outcome = play_method(lt, m, horizon)
-            rows.append(
-                {
-                    **{
-                        ("nominal_query_cost" if f == "query_cost" else f): v
-                        for f, v in world.items()
-                    },
-                    "method": m,
-                    "trial": k,
-                    **TrialResult(k, outcome).metrics(),
-                    "queries": outcome.queries,
-                }
-            )
-    return rows
+def _rows(cols: list[dict[str, list[Any]]]) -> list[dict[str, Any]]:
+    """One world's columns (one block per method, as :func:`play_world` returns them) as
+    rows, trial by trial with every method of a trial together."""
+    names = list(METHODS)
+    trials = len(cols[0]["trial"])
+    return [
+        {**{c: v[k] for c, v in col.items()}, "method": names[j]}
+        for k in range(trials)
+        for j, col in enumerate(cols)
+    ]
 
 
 def run_beyond(
@@ -100,21 +79,19 @@ def run_beyond(
     workers: int = 1,
     progress: Callable[[int, int], None] | None = None,
 ) -> list[dict[str, Any]]:
-    worlds = [asdict(w) for w in grid.worlds()]
-    rows: list[dict[str, Any]] = []
-    if workers <= 1:
-        for i, w in enumerate(worlds):
-            rows += play_beyond_world(w, trials, seed)
-            if progress is not None:
-                progress(i + 1, len(worlds))
-        return rows
-    with process_pool(workers) as pool:
-        futures = [pool.submit(play_beyond_world, w, trials, seed) for w in worlds]
-        for i, f in enumerate(futures):
-            rows += f.result()
-            if progress is not None:
-                progress(i + 1, len(worlds))
-    return rows
+    """Rows (the cells' columns plus ``method``) of every method on every world of
+    ``grid``; all methods of a world play the same trials."""
+    worlds = grid.worlds()
+    methods = [m.to_dict() for m in METHODS.values()]
+    results: dict[int, list[dict[str, Any]]] = {}
+
+    def done(i: int, cols: list[dict[str, list[Any]]]) -> None:
+        results[i] = _rows(cols)
+        if progress is not None:
+            progress(len(results), len(worlds))
+
+    run_jobs(play_world, [(asdict(w), methods, trials, seed) for w in worlds], workers, done)
+    return [r for i in range(len(worlds)) for r in results[i]]
 
 
 def compare(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:

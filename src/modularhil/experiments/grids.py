@@ -13,18 +13,18 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from modularhil.method import Method
+from modularhil.querying import ALGORITHMS
+from modularhil.selectors import SELECTORS
 from modularhil.sim.generator import STRUCTURES, WorldSetting
 
 DEFAULT_WORLD = WorldSetting()
 
-SELECTOR_SERIES = tuple(
-    Method(s, "quc-wa")
-    for s in ("never", "topo", "confidence", "brute-force", "binary-tree", "graph")
-)
-ALGORITHM_SERIES = tuple(
-    Method("graph", a)
-    for a in ("execute-first", "query-then-execute", "quc", "quc-wa", "query-for-all")
-)
+SELECTOR_NAMES = tuple(s for s in SELECTORS if s != "mip")
+"""Every selector of the paper but MIP, which the figures leave out (as the paper does)."""
+ALGORITHM_NAMES = tuple(ALGORITHMS)
+"""Every querying algorithm of the paper."""
+SELECTOR_SERIES = tuple(Method(s, "quc-wa") for s in SELECTOR_NAMES)
+ALGORITHM_SERIES = tuple(Method("graph", a) for a in ALGORITHM_NAMES)
 HETERO_SERIES = (Method("graph", "quc-wa"), Method("confidence", "quc-wa"))
 
 CONFIDENCE_PAIRS = ((1.0, 0.1), (0.9, 0.2), (0.8, 0.3), (0.7, 0.4))

@@ -17,14 +17,13 @@ from dataclasses import asdict, dataclass, replace
 import numpy as np
 
 from modularhil.experiments.cells import play_world
+from modularhil.experiments.grids import ALGORITHM_NAMES, SELECTOR_NAMES
 from modularhil.graph import Gate, ModuleGraph
 from modularhil.method import Method
 from modularhil.sim.generator import WorldSetting
 
 DEFAULT_ORDER = ("task_cost", "total_timesteps", "query_cost", "failed_attempts")
 RANKABLE = ("task_cost", "total_timesteps", "query_cost", "failed_attempts", "computation_time_s")
-CANDIDATE_SELECTORS = ("never", "topo", "confidence", "brute-force", "binary-tree", "graph")
-CANDIDATE_ALGORITHMS = ("execute-first", "query-then-execute", "quc", "quc-wa", "query-for-all")
 CONFIDENCE_STEPS = ((1.0, 0.1), (0.9, 0.2), (0.8, 0.3), (0.7, 0.4), (0.6, 0.5))
 
 
@@ -40,7 +39,7 @@ BEYOND_CANDIDATES = (
 def candidates(beyond: bool = False) -> list[Method]:
     """Every selector/algorithm pair (MIP left out: it returns BruteForce's choice,
     slower), and with ``beyond`` the evidence-aware methods too."""
-    paper = [Method(s, a) for s in CANDIDATE_SELECTORS for a in CANDIDATE_ALGORITHMS]
+    paper = [Method(s, a) for s in SELECTOR_NAMES for a in ALGORITHM_NAMES]
     return paper + (list(BEYOND_CANDIDATES) if beyond else [])
 
 

@@ -19,13 +19,14 @@ import pandas as pd
 
 from modularhil.experiments.beyond import BeyondGrid, run_beyond
 from modularhil.experiments.beyond_figure import beyond_section, draw_beyond
+from modularhil.experiments.checks import build_report
+from modularhil.experiments.claims import TIMING_CELLS
 from modularhil.experiments.figures import Summary, draw_all
 from modularhil.experiments.grids import FIGURE_NAMES, cells_for
-from modularhil.experiments.report import TIMING_CELLS, build_report
 from modularhil.experiments.runner import Progress, run_cells
 from modularhil.experiments.store import summarise, write_atomic_csv, write_atomic_parquet
 from modularhil.experiments.timing import repeated_timing
-from modularhil.pool import process_pool
+from modularhil.pool import run_jobs
 
 
 @dataclass(frozen=True)
@@ -95,14 +96,9 @@ def reproduce(
     summary = summarise(trials_df)
     write_atomic_csv(summary, out / "summary.csv")
     n = workers or os.cpu_count() or 1
-    figures: list[Path] = []
-    if n > 1 and len(names) > 1:
-        with process_pool(min(n, len(names))) as pool:
-            jobs = [pool.submit(_draw_one, summary, out, nm, trials) for nm in names]
-            for job in jobs:
-                figures += job.result()
-    else:
-        figures = draw_all(summary, out, names, trials)
+    drawn: dict[int, list[Path]] = {}
+    run_jobs(_draw_one, [(summary, out, nm, trials) for nm in names], n, drawn.__setitem__)
+    figures: list[Path] = [p for i in sorted(drawn) for p in drawn[i]]
     report = out / "report.md"
     summ = Summary(summary)
     timed = [c for c in TIMING_CELLS if summ.get(*c) is not None]

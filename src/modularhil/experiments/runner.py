@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, wait
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -20,7 +19,7 @@ import pandas as pd
 from modularhil.experiments.cells import cell_key, play_world
 from modularhil.experiments.store import read_cells, write_cell
 from modularhil.method import Method
-from modularhil.pool import process_pool
+from modularhil.pool import run_jobs
 from modularhil.sim.generator import WorldSetting
 
 Cell = tuple[WorldSetting, Method]
@@ -96,20 +95,11 @@ def _run_local(
     workers: int | None,
     finished: Finished,
 ) -> None:
-    n = workers or os.cpu_count() or 1
-    if n <= 1 or len(units) == 1:
-        for w, ms in units:
-            finished(w, ms, play_world(*_args(w, ms, trials, seed)))
-        return
-    with process_pool(n) as pool:
-        pending: dict[Future[list[dict[str, list[Any]]]], tuple[WorldSetting, list[Method]]] = {
-            pool.submit(play_world, *_args(w, ms, trials, seed)): (w, ms) for w, ms in units
-        }
-        while pending:
-            done, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for f in done:
-                w, ms = pending.pop(f)
-                finished(w, ms, f.result())
+    def done(i: int, cols: list[dict[str, list[Any]]]) -> None:
+        finished(*units[i], cols)
+
+    jobs = [_args(w, ms, trials, seed) for w, ms in units]
+    run_jobs(play_world, jobs, workers or os.cpu_count() or 1, done)
 
 
 def _run_dask(

@@ -2,8 +2,9 @@
 
 The paper's M4 is RT-1 with a regression head, made stochastic with Monte Carlo
 dropout (16 passes); the model lives wherever the lab runs it, so the client speaks
-a small JSON protocol (standard library only) and :func:`serve_params_model` wraps
-any Python predict function in a server that speaks it.
+a small JSON protocol (standard-library HTTP; the crop is a PNG made and read by
+:mod:`modularhil.images`) and :func:`serve_params_model` wraps any Python predict
+function in a server that speaks it.
 
 Wire protocol (JSON over HTTP)::
 
@@ -33,9 +34,7 @@ from __future__ import annotations
 import base64
 import json
 import math
-import struct
 import threading
-import zlib
 from collections.abc import Callable
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any, TypeGuard
@@ -46,7 +45,7 @@ import numpy.typing as npt
 from modularhil.feeding.backends.base import U8, Box, ParamsPrediction
 from modularhil.feeding.backends.errors import BackendError, post_json
 from modularhil.feeding.foods import SKILLS
-from modularhil.images import encode_png
+from modularhil.images import decode_png, encode_png
 
 F64 = npt.NDArray[np.float64]
 PredictFn = Callable[[str, U8, Box, tuple[int, int], int], ParamsPrediction | npt.ArrayLike]
@@ -142,70 +141,12 @@ class RT1ParamsBackend:
 # --- the reference server ---------------------------------------------------------
 
 
-def _unfilter(rows: bytes, h: int, w: int, bpp: int) -> npt.NDArray[np.uint8]:
-    """Undo PNG's per-row filters (none, sub, up, average, Paeth)."""
-    stride = w * bpp
-    out = np.zeros((h, stride), dtype=np.int64)
-    prev = np.zeros(stride, dtype=np.int64)
-    for y in range(h):
-        start = y * (stride + 1)
-        kind = rows[start]
-        line = np.frombuffer(rows, dtype=np.uint8, count=stride, offset=start + 1).astype(np.int64)
-        if kind == 0:
-            cur = line
-        elif kind == 2:
-            cur = (line + prev) & 0xFF
-        elif kind in (1, 3, 4):
-            cur = line.copy()
-            for x in range(stride):
-                left = int(cur[x - bpp]) if x >= bpp else 0
-                up = int(prev[x])
-                if kind == 1:
-                    pred = left
-                elif kind == 3:
-                    pred = (left + up) // 2
-                else:
-                    up_left = int(prev[x - bpp]) if x >= bpp else 0
-                    p = left + up - up_left
-                    pa, pb, pc = abs(p - left), abs(p - up), abs(p - up_left)
-                    pred = left if pa <= pb and pa <= pc else up if pb <= pc else up_left
-                cur[x] = (int(cur[x]) + pred) & 0xFF
-        else:
-            raise ValueError(f"bad PNG filter type {kind}")
-        out[y] = cur
-        prev = cur
-    return out.astype(np.uint8).reshape(h, w, bpp)
-
-
-def decode_png(data: bytes) -> U8:
-    """An 8-bit RGB or RGBA, non-interlaced PNG -> (H, W, 3) uint8 (alpha dropped).
-    Enough for the crops clients send, without Pillow on the server."""
-    if data[:8] != b"\x89PNG\r\n\x1a\n":
-        raise ValueError("not a PNG")
-    pos, idat, header = 8, b"", None
-    while pos + 8 <= len(data):
-        (length,) = struct.unpack(">I", data[pos : pos + 4])
-        kind, body = data[pos + 4 : pos + 8], data[pos + 8 : pos + 8 + length]
-        pos += 12 + length
-        if kind == b"IHDR":
-            header = struct.unpack(">IIBBBBB", body)
-        elif kind == b"IDAT":
-            idat += body
-        elif kind == b"IEND":
-            break
-    if header is None:
-        raise ValueError("PNG without IHDR")
-    w, h, depth, colour, _, _, interlace = header
-    if depth != 8 or colour not in (2, 6) or interlace:
-        raise ValueError(
-            f"only 8-bit RGB/RGBA non-interlaced PNGs are supported "
-            f"(depth {depth}, colour type {colour}, interlace {interlace})"
-        )
-    bpp = 3 if colour == 2 else 4
-    rows = zlib.decompress(idat)
-    if len(rows) != h * (w * bpp + 1):
-        raise ValueError("PNG data does not match its size")
-    return np.ascontiguousarray(_unfilter(rows, h, w, bpp)[..., :3])
+def _decode_crop(data: bytes) -> U8:
+    """The request's PNG -> the (H, W, 3) RGB crop (an RGBA PNG's alpha is dropped)."""
+    a = decode_png(data)
+    if a.ndim != 3:
+        raise ValueError(f"the crop must be an RGB or RGBA PNG, got a grey one of shape {a.shape}")
+    return np.ascontiguousarray(a[..., :3])
 
 
 def _parse_request(body: dict[str, Any]) -> tuple[str, U8, Box, tuple[int, int], int]:
@@ -224,7 +165,7 @@ def _parse_request(body: dict[str, Any]) -> tuple[str, U8, Box, tuple[int, int],
         raise ValueError(f"'image_size' must be [h, w] integers, got {size!r}")
     if not isinstance(passes, int) or isinstance(passes, bool) or passes < 1:
         raise ValueError(f"'passes' must be an integer >= 1, got {passes!r}")
-    crop = decode_png(base64.b64decode(image, validate=True))
+    crop = _decode_crop(base64.b64decode(image, validate=True))
     b = [float(v) for v in box]
     return str(skill), crop, (b[0], b[1], b[2], b[3]), (size[0], size[1]), passes
 
@@ -262,7 +203,7 @@ def serve_params_model(
                 if not isinstance(body, dict):
                     raise ValueError("request must be a JSON object")
                 args = _parse_request(body)
-            except (ValueError, TypeError, zlib.error, struct.error) as e:
+            except (ValueError, TypeError) as e:
                 self._send(400, {"error": f"bad request: {e}"})
                 return
             try:

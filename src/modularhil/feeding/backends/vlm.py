@@ -4,7 +4,7 @@ The paper uses GPT-4o for the food type (M1) and the skill (M3), and takes its
 confidence from the log-probabilities of the answer's first token; any server that
 speaks the chat-completions API with ``logprobs``/``top_logprobs`` (OpenAI, vLLM,
 llama.cpp's server, ...) works the same way. Only the standard library is used for
-HTTP, so this adds no dependency.
+HTTP; the picture goes as a PNG made by :mod:`modularhil.images` (Pillow).
 
 From the first generated token (a leading quote or space is skipped) the
 ``top_logprobs`` alternatives are exponentiated and mapped onto the label vocabulary:
