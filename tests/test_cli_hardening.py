@@ -13,7 +13,7 @@ import typer.main
 from rich.console import Console
 from typer.testing import CliRunner
 
-import modularhil.cli as cli_module
+import modularhil.cli.common as cli_common
 from modularhil.cli import app
 from modularhil.cli.options import MAX_EVIDENCE_MODULES, MAX_MODULES
 
@@ -385,7 +385,7 @@ def test_simulate_chunks_give_the_same_trials_as_one_run():
 
 def test_simulate_shows_progress_on_a_terminal(monkeypatch):
     buf = io.StringIO()
-    monkeypatch.setattr(cli_module, "err", Console(file=buf, force_terminal=True, width=100))
+    monkeypatch.setattr(cli_common, "err", Console(file=buf, force_terminal=True, width=100))
     r = run("simulate", "--trials", "50", "--json")
     assert r.exit_code == 0
     json.loads(r.stdout)  # stdout stays pure JSON

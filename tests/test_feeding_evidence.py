@@ -34,22 +34,22 @@ def executed(ok):
 
 def test_posterior_after_a_failure_by_hand():
     ev = ChainEvidence(residual=0.05, floor=0.05)
-    ev(forward([1.0, 1.0, 0.0, 1.0]))  # priors of a fault: 0.05, 0.05, 0.95, 0.05
+    ev.observe(forward([1.0, 1.0, 0.0, 1.0]))  # priors of a fault: 0.05, 0.05, 0.95, 0.05
     p = np.array([0.05, 0.05, 0.95, 0.05])
     all_right = np.prod(1 - p)
     assert ev.success_now() == pytest.approx(0.95 * all_right)
-    ev(executed(False))
+    ev.observe(executed(False))
     p_fail = 1 - 0.95 * all_right
     # P(module 0 faulty | fail) = P(faulty) / P(fail), since a fault always fails
     assert ev.fault_probability()[0] == pytest.approx(0.05 / p_fail)
-    ev(executed(False))
+    ev.observe(executed(False))
     p2 = 1 - all_right * (1 - 0.05**2)
     assert ev.fault_probability()[0] == pytest.approx(0.05 / p2)
 
 
 def test_answers_pin_the_module_and_the_view_carries_the_posterior():
     ev = ChainEvidence()
-    ev(forward([1.0, 1.0, 1.0, 1.0]))
+    ev.observe(forward([1.0, 1.0, 1.0, 1.0]))
     q = QueryEvent(
         t=0,
         at=time.time(),
@@ -62,7 +62,7 @@ def test_answers_pin_the_module_and_the_view_carries_the_posterior():
         compute_time_s=0,
         response_time_s=0,
     )
-    ev(q)
+    ev.observe(q)
     assert ev.fault_probability()[2] == 1.0  # the person corrected it
     view = SelectionView.create([1, 1, 1, 1], [0.26, 0.32, 0.26, 0.44], asked=[0, 0, 1, 0])
     post = ev.view(view)

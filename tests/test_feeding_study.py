@@ -165,3 +165,83 @@ def test_cli_plate_renders_a_png(tmp_path):
     )
     assert r.exit_code == 0 and (tmp_path / "p.png").read_bytes()[:4] == b"\x89PNG"
     assert "cherry tomato" in r.output
+
+
+class RecordingBites:
+    """BiteHooks that record what play_plate asks of them (a simulated person answers)."""
+
+    def __init__(self):
+        from modularhil.feeding.participant import sample_profiles
+        from modularhil.feeding.study import SimulatedBites, bite_rng
+
+        self.inner = SimulatedBites(
+            sample_profiles(1, 0)[0], lambda b, s: bite_rng(0, 0, "savory-salad", b, s), "R"
+        )
+        self.session = "R"
+        self.calls: list[tuple[str, int]] = []
+        self.events: list[tuple[int, str]] = []
+
+    def rng(self, bite, stream):
+        self.calls.append((f"rng{stream}", bite))
+        return self.inner.rng(bite, stream)
+
+    def human(self, plate, bite):
+        self.calls.append(("human", bite))
+        return self.inner.human(plate, bite)
+
+    def on_event(self, bite, event):
+        self.events.append((bite, event.kind))
+
+    def executor(self, bite, executor):
+        self.calls.append(("executor", bite))
+        return executor
+
+
+def test_play_plate_asks_its_hooks_for_each_bite():
+    from modularhil.feeding.pipeline import BiteAcquisition
+    from modularhil.feeding.plate import generate_plate
+    from modularhil.feeding.study import build_method, play_plate
+
+    hooks = RecordingBites()
+    pipeline = BiteAcquisition(fake_backends(), fake_confidences())
+    rows = play_plate(
+        pipeline, generate_plate("savory-salad", 3), hooks, *build_method("always"), bites=2
+    )
+    assert [r["bite"] for r in rows] == [1, 2]
+    for b in (0, 1):
+        assert [c for c in hooks.calls if c[1] == b] == [
+            ("rng1", b),
+            ("human", b),
+            ("rng3", b),
+            ("executor", b),
+        ]
+        kinds = [k for bite, k in hooks.events if bite == b]
+        assert kinds[0] == "start" and kinds[-1] == "end" and "query" in kinds
+
+
+def test_the_module_names_are_one_enum_equal_to_the_strings_on_disk():
+    from modularhil.feeding.confidence import MODULES
+    from modularhil.feeding.modules import MODULE_NAMES, FeedingModule
+    from modularhil.feeding.pipeline import BiteAcquisition
+
+    assert MODULE_NAMES == ("food_type", "bounding_box", "skill", "skill_parameters")
+    assert tuple(FeedingModule) == MODULES and list(MODULES) == list(MODULE_NAMES)
+    assert json.dumps({FeedingModule.SKILL: FeedingModule.FOOD_TYPE}) == '{"skill": "food_type"}'
+    graph = BiteAcquisition(fake_backends(), fake_confidences()).graph()
+    assert all(type(n) is str for n in graph.order) and tuple(graph.order) == MODULE_NAMES
+
+
+def test_a_participant_answers_by_module_and_refuses_others():
+    import numpy as np
+
+    from modularhil.feeding.participant import ParticipantProfile, SimulatedParticipant
+    from modularhil.feeding.plate import generate_plate
+    from modularhil.recovery import Query
+
+    p = SimulatedParticipant(
+        ParticipantProfile("P1"), generate_plate("savory-salad", 3), np.random.default_rng(0)
+    )
+    answer = p.answer(Query("food_type", 0, 0.3, {}, {"food": "chicken"}, 0.0))
+    assert answer["food"] == "chicken"
+    with pytest.raises(ValueError, match="cannot answer about module 'gripper'"):
+        p.answer(Query("gripper", 0, 0.3, {}, {}, 0.0))

@@ -9,12 +9,11 @@ from modularhil.feeding.execution import PlateExecutor
 from modularhil.feeding.participant import ParticipantProfile, SimulatedParticipant
 from modularhil.feeding.pipeline import BiteAcquisition, crop_box
 from modularhil.feeding.plate import generate_plate
+from modularhil.feeding.questions import PlateQuestions, make_question, normalise_food
 from modularhil.interfaces import (
     AnswerError,
     InterfaceHuman,
     TimeoutPolicy,
-    make_question,
-    normalise_food,
     parse_questionnaire,
 )
 from modularhil.recovery import NoAnswer, Query
@@ -238,7 +237,7 @@ class _Silent:
 def test_timeout_policy_act_raises_no_answer_and_says_so():
     ui = _Silent()
     human = InterfaceHuman(ui, TimeoutPolicy(5.0, "act"))
-    human.new_bite(1, plate().image, plate().foods)
+    human.new_episode(1, PlateQuestions(plate().image, plate().foods))
     with pytest.raises(NoAnswer):
         human.answer(_query("food_type"))
     assert ui.calls == 1 and "on my own" in ui.statuses[-1][1]
@@ -248,7 +247,7 @@ def test_timeout_policy_ask_again_waits_and_asks_the_same_question():
     ui = _Silent(answers_after=2)
     slept = []
     human = InterfaceHuman(ui, TimeoutPolicy(5.0, "ask-again", retry_after_s=7), sleep=slept.append)
-    human.new_bite(2, plate().image, plate().foods)
+    human.new_episode(2, PlateQuestions(plate().image, plate().foods))
     assert human.answer(_query("food_type"))["food"] == "chicken"
     assert ui.calls == 3 and slept == [7, 7]
     assert any("ask again in 7 s" in d for _, d in ui.statuses)
@@ -264,3 +263,71 @@ def test_timeout_policy_is_validated():
     for bad in (dict(seconds=0), dict(seconds=-1), dict(action="shrug"), dict(retry_after_s=-1)):
         with pytest.raises(ValueError):
             TimeoutPolicy(**bad)
+
+
+def test_the_interfaces_layer_loads_no_feeding_module():
+    """interfaces/ is shared: importing all of it pulls in nothing of the feeding wing."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, importlib\n"
+        "for m in ('modularhil.interfaces', 'modularhil.interfaces.voice',\n"
+        "          'modularhil.interfaces.resume', 'modularhil.interfaces.web.broker'):\n"
+        "    importlib.import_module(m)\n"
+        "print(sorted(m for m in sys.modules if m.startswith('modularhil.feeding')))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", out.stdout + out.stderr
+
+
+def test_a_question_of_another_application_needs_no_feeding_code():
+    """The generic protocol: choices, a vocabulary for free text, an output builder."""
+    from modularhil.interfaces import Question, Vocabulary
+
+    words = Vocabulary(foods=("bolt", "washer"), skills=("grip", "push"))
+    q = Question(
+        "b1-q1",
+        "food",
+        "part",
+        "Which part?",
+        ("bolt", "washer"),
+        None,
+        None,
+        vocabulary=words,
+        build=lambda question, answer: {"part": answer["food"], "by": question.module},
+    )
+    assert q.parse({"food": " Bolts "}) == {"part": "bolt", "by": "part"}
+    with pytest.raises(AnswerError, match="try one of: bolt, washer"):
+        q.parse({"food": "nut"})
+    skill = Question("b1-q2", "skill", "how", "How?", (), None, None, vocabulary=words)
+    assert skill.parse({"skill": "Grip"}) == {"skill": "grip"}  # the validated answer as is
+    with pytest.raises(AnswerError, match="choose a skill: grip, push"):
+        skill.parse({"skill": "twirl"})
+
+
+def test_interface_human_asks_with_the_episodes_question_maker():
+    from modularhil.interfaces import Question
+
+    class Ui:
+        def ask(self, question, timeout_s):
+            return question.parse({"food": question.choices[0]})
+
+        def status(self, state, detail=""):
+            pass
+
+    def maker(query, qid):
+        return Question(qid, "food", query.module, "?", ("bolt",), None, None)
+
+    human = InterfaceHuman(Ui())
+    with pytest.raises(RuntimeError, match="new_episode"):
+        human.answer(_query("food_type"))
+    human.new_episode(3, maker)
+    assert human.answer(Query("part", 0, 0.3, {}, None, 0.0)) == {"food": "bolt"}
+    assert human.next_id == "b3-q2"
+
+
+def test_timeout_policy_of_plain_values():
+    assert TimeoutPolicy.of(5.0, "ask-again", 2.0) == TimeoutPolicy(5.0, "ask-again", 2.0)
+    with pytest.raises(ValueError, match="'act' or 'ask-again'"):
+        TimeoutPolicy.of(5.0, "shrug")

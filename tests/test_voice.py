@@ -19,9 +19,16 @@ from modularhil.events import QueryEvent
 from modularhil.feeding.foods import FOODS, PLATES, SKILLS
 from modularhil.feeding.pipeline import BiteAcquisition
 from modularhil.feeding.plate import generate_plate
+from modularhil.feeding.questions import (
+    PROMPTS,
+    PRONUNCIATIONS,
+    VOCABULARY,
+    PlateQuestions,
+    corrected_output,
+    normalise_food,
+)
 from modularhil.interfaces import Interface, InterfaceHuman, Question
 from modularhil.interfaces.questionnaire import QUESTIONS
-from modularhil.interfaces.questions import PROMPTS, normalise_food
 from modularhil.interfaces.voice import (
     COMMANDS,
     INSTALL_HINT,
@@ -29,7 +36,6 @@ from modularhil.interfaces.voice import (
     MY_MISTAKE,
     NUMBERS,
     ON_TABLET,
-    PRONUNCIATIONS,
     REPEAT,
     SAMPLE_RATE,
     SORRY,
@@ -71,7 +77,7 @@ def say(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def recogniser():
-    return Recogniser()
+    return Recogniser(words=VOCABULARY)
 
 
 @pytest.fixture
@@ -88,14 +94,31 @@ def voice(robot, recogniser, utterances, fallback=None):
 
 def food_question(choices, guess=None):
     return Question(
-        "b1-q1", "food", "food_type", PROMPTS["food"], tuple(choices), guess, {"food": guess}
+        "b1-q1",
+        "food",
+        "food_type",
+        PROMPTS["food"],
+        tuple(choices),
+        guess,
+        {"food": guess},
+        vocabulary=VOCABULARY,
+        build=corrected_output,
     )
 
 
 def skill_question(guess="skewer"):
     ctx = {"food": "rice", "box": [1.0, 2.0, 30.0, 40.0], "score": 1.0}
     return Question(
-        "b1-q3", "skill", "skill", PROMPTS["skill"], SKILLS, "rice", {"skill": guess}, context=ctx
+        "b1-q3",
+        "skill",
+        "skill",
+        PROMPTS["skill"],
+        SKILLS,
+        "rice",
+        {"skill": guess},
+        context=ctx,
+        vocabulary=VOCABULARY,
+        build=corrected_output,
     )
 
 
@@ -216,7 +239,7 @@ def test_every_food_skill_and_command_word_is_in_the_dictionary(recogniser):
         assert set(variants) <= set(recogniser.pronunciations(word))
         assert len(recogniser.pronunciations(word)) >= 2
     assert recogniser.missing(["chicken zzqxv"]) == ["zzqxv"]
-    with pytest.raises(ValueError, match="PRONUNCIATIONS"):
+    with pytest.raises(ValueError, match="pronunciations"):
         recogniser.grammar(["zzqxv"])
 
 
@@ -385,7 +408,12 @@ def test_why_speech_is_rejected(say, recogniser):
     assert "four" not in recogniser.competitors(["for", "yes"])
     assert "cherry" in recogniser.competitors(["cherry tomato"])
     assert recogniser.competitors(recogniser.vocabulary) == []
-    assert set(default_vocabulary(recogniser.pronounce)) >= {*FOODS, *SKILLS, "green", "beans"}
+    assert set(default_vocabulary(VOCABULARY, recogniser.pronounce)) >= {
+        *FOODS,
+        *SKILLS,
+        "green",
+        "beans",
+    }
 
 
 # -- the confirmation -------------------------------------------------------------------
@@ -497,7 +525,7 @@ def test_a_recovery_episode_answered_by_voice(say, robot, recogniser):
     )
     assert isinstance(vi, Interface)
     human = InterfaceHuman(vi)
-    human.new_bite(1, plate.image, plate.foods)
+    human.new_episode(1, PlateQuestions(plate.image, plate.foods))
 
     class Succeeds:
         def execute(self, action):
@@ -603,7 +631,7 @@ def test_grammars_are_reused_and_bounded(say, recogniser, monkeypatch):
     import modularhil.interfaces.voice as voice_module
 
     monkeypatch.setattr(voice_module, "MAX_GRAMMARS", 2)
-    r = Recogniser()
+    r = Recogniser(words=VOCABULARY)
     menus = [["rice", "grape"], ["rice", "banana"], ["rice", "meatball"], ["rice", "grape"]]
     assert [r.recognise(say("rice"), m) for m in menus] == ["rice"] * 4
     assert len(r._searches) == 2  # the first menu was dropped, then built again

@@ -20,7 +20,8 @@ import pytest
 from fastapi.testclient import TestClient
 
 from modularhil.feeding.plate import generate_plate
-from modularhil.interfaces import Interface, make_question
+from modularhil.feeding.questions import make_question
+from modularhil.interfaces import Interface
 from modularhil.interfaces.questionnaire import QUESTIONS
 from modularhil.interfaces.web import (
     Broker,

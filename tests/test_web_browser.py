@@ -23,9 +23,9 @@ from playwright.sync_api import Browser, Page, expect, sync_playwright
 from modularhil.events import QueryEvent
 from modularhil.feeding.pipeline import BiteAcquisition, crop_box
 from modularhil.feeding.plate import generate_plate
-from modularhil.interfaces import InterfaceHuman, TimeoutPolicy, make_question
+from modularhil.feeding.questions import POINT_INSTRUCTIONS, PlateQuestions, make_question
+from modularhil.interfaces import InterfaceHuman, TimeoutPolicy
 from modularhil.interfaces.questionnaire import QUESTIONS
-from modularhil.interfaces.questions import POINT_INSTRUCTIONS
 from modularhil.interfaces.web import WebInterface
 from modularhil.querying import make_algorithm
 from modularhil.recovery import Query, RecoveryLoop
@@ -164,7 +164,7 @@ def test_a_robot_session_answered_by_tapping_the_page(browser: Browser, web: Web
         make_algorithm("query-for-all"),
     )
     human = InterfaceHuman(web, TimeoutPolicy(seconds=120))
-    human.new_bite(1, plate.image, plate.foods)
+    human.new_episode(1, PlateQuestions(plate.image, plate.foods))
     proceed = threading.Event()
     actions: list[Any] = []
 

@@ -10,7 +10,7 @@ from typing import Annotated, Any
 
 import typer
 
-from modularhil.cli import app, fail, out
+from modularhil.cli.common import app, fail, out
 from modularhil.cli.options import JsonOpt
 
 study_app = typer.Typer(

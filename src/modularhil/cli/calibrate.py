@@ -22,7 +22,7 @@ from modularhil.calibration import (
     reliability_bins,
 )
 from modularhil.calibration.base import Calibrator
-from modularhil.cli import app, fail, out, output_file, output_folder
+from modularhil.cli.common import app, fail, out, output_file, output_folder
 from modularhil.cli.options import JsonOpt, finite
 
 calibrate_app = typer.Typer(

@@ -10,35 +10,18 @@ from typing import Annotated, Any
 
 import typer
 
-from modularhil.cli import app, fail, out, output_file, output_folder
-from modularhil.cli.options import JsonOpt, SeedOpt
-
-feeding_app = typer.Typer(
-    help="Robot-assisted bite acquisition on the simulated plate world: the simulated "
-    "user study, a step-by-step demo, calibration and training of the offline models.",
-    no_args_is_help=True,
+from modularhil.cli.common import fail, out, output_file, output_folder
+from modularhil.cli.feeding_common import (
+    feeding_app,
+    load_backends,
+    load_confidences,
+    need_feeding_extra,
 )
-app.add_typer(feeding_app, name="feeding")
+from modularhil.cli.options import CalibrationOpt, JsonOpt, SeedOpt, WeightsOpt
 
 PlatesOpt = Annotated[
     str, typer.Option(help="Comma-separated plates (savory-salad, thanksgiving, mixed-salad, ...).")
 ]
-WeightsOpt = Annotated[
-    Path | None, typer.Option(help="Offline model weights (.npz); default: the shipped ones.")
-]
-CalibrationOpt = Annotated[
-    Path | None,
-    typer.Option(help="Fitted module calibration (JSON); default: the shipped one."),
-]
-
-
-def _need_feeding_extra() -> None:
-    try:
-        import scipy  # noqa: F401
-    except ImportError:
-        raise fail(
-            "the feeding application needs scipy: pip install 'modularhil[feeding]'"
-        ) from None
 
 
 def _split(text: str, what: str, allowed: Any) -> tuple[str, ...]:
@@ -49,35 +32,6 @@ def _split(text: str, what: str, allowed: Any) -> tuple[str, ...]:
         if s not in allowed:
             raise fail(f"unknown {what} {s!r} (choose from {', '.join(allowed)})")
     return items
-
-
-def _backends(weights: Path | None) -> Any:
-    from modularhil.feeding.backends.offline import load_offline_backends
-    from modularhil.feeding.pipeline import Backends
-
-    if weights is not None and not weights.exists():
-        raise fail(f"{weights}: no such weights file")
-    what = weights or "the shipped weights"
-    try:
-        b = load_offline_backends(weights)
-    except KeyError as e:
-        raise fail(f"{what}: offline model weights without {e}") from None
-    except (OSError, ValueError, EOFError) as e:
-        # numpy's own message suggests allow_pickle, which is never the answer here
-        raise fail(
-            f"{what}: not offline model weights (an .npz written by 'modularhil feeding "
-            f"train'; {type(e).__name__})"
-        ) from None
-    return Backends(b.food_type, b.box, b.skill, b.params)
-
-
-def _confidences(path: Path | None) -> Any:
-    from modularhil.feeding.confidence import ModuleConfidences
-
-    try:
-        return ModuleConfidences.load(path)
-    except (OSError, ValueError, KeyError) as e:
-        raise fail(f"{path}: not a feeding calibration file ({e})") from None
 
 
 @feeding_app.command("study")
@@ -116,7 +70,7 @@ def study(
     as_json: JsonOpt = False,
 ) -> None:
     """The simulated user study: objective metrics per method, Wilcoxon tests, charts."""
-    _need_feeding_extra()
+    need_feeding_extra()
     from modularhil.feeding.analysis.statistics import METRICS, summarise
     from modularhil.feeding.foods import PLATES
     from modularhil.feeding.study import METHOD_LABELS, METHODS, StudyConfig, run_study
@@ -135,7 +89,7 @@ def study(
         )
     except ValueError as e:
         raise fail(str(e)) from None
-    backends, confidences = _backends(weights), _confidences(calibration)
+    backends, confidences = load_backends(weights), load_confidences(calibration)
     log = None
     if out_dir is not None:
         output_folder(out_dir, "--out")
@@ -227,15 +181,14 @@ def _print_summary(
     out.print(tests)
 
 
-_KEYS = {"food_type": "food", "bounding_box": "box", "skill": "skill"}
-
-
 def _brief(module: str, value: dict[str, Any]) -> str:
     """A module's own part of an output or answer, rounded for reading."""
-    key = _KEYS.get(module, "params")
+    from modularhil.feeding.modules import OUTPUT_KEY, FeedingModule
+
+    key = OUTPUT_KEY[FeedingModule(module)]
     v = value.get(key)
     text = "(" + ", ".join(f"{x:.0f}" for x in v) + ")" if isinstance(v, list) else str(v)
-    if module == "bounding_box" and value.get("food"):
+    if module == FeedingModule.BOUNDING_BOX and value.get("food"):
         text += f" around {value['food']}"
     return text
 
@@ -257,16 +210,22 @@ def demo(
 ) -> None:
     """One plate with a simulated user, step by step: confidences, choices, queries,
     answers, executions and outcomes (and the annotated images with --out)."""
-    _need_feeding_extra()
+    need_feeding_extra()
     from rich.markup import escape
 
     from modularhil.events import ExecutionEvent, ForwardPass, QueryEvent
     from modularhil.feeding.foods import PLATES
-    from modularhil.feeding.participant import SimulatedParticipant, sample_profiles
+    from modularhil.feeding.participant import sample_profiles
     from modularhil.feeding.pipeline import BiteAcquisition
     from modularhil.feeding.plate import generate_plate
+    from modularhil.feeding.study import (
+        METHOD_LABELS,
+        METHODS,
+        SimulatedBites,
+        build_method,
+        play_plate,
+    )
     from modularhil.images import write_png
-    from modularhil.feeding.study import METHOD_LABELS, METHODS, build_method, play_plate
 
     if plate not in PLATES:
         raise fail(f"unknown plate {plate!r} (choose from {', '.join(PLATES)})")
@@ -283,7 +242,10 @@ def demo(
     tmp = tempfile.TemporaryDirectory()
     store = FeedbackStore(Path(tmp.name) / "feedback.sqlite")
     pipeline = BiteAcquisition(
-        _backends(weights), _confidences(calibration), heterogeneity=heterogeneity, feedback=store
+        load_backends(weights),
+        load_confidences(calibration),
+        heterogeneity=heterogeneity,
+        feedback=store,
     )
     selector, algorithm = build_method(method)
     world = generate_plate(plate, seed)
@@ -318,9 +280,6 @@ def demo(
     def rng_for(b: int, stream: int) -> np.random.Generator:
         return np.random.default_rng(np.random.SeedSequence([seed, b, stream]))
 
-    def human_for(p: Any, b: int) -> Any:
-        return SimulatedParticipant(profile, p, rng_for(b, 2))
-
     def on_event(b: int, e: Any) -> None:
         if isinstance(e, ForwardPass) and e.t == 0 and len(e.recomputed) == 4:
             out.print(f"[bold]bite {b + 1}[/bold]")
@@ -329,13 +288,10 @@ def demo(
     rows = play_plate(
         pipeline,
         world,
-        human_for,
+        SimulatedBites(profile, rng_for, session="demo", listener=on_event),
         selector,
         algorithm,
         bites=bites,
-        rng_for=rng_for,
-        session="demo",
-        on_event=on_event,
         images=out_dir,
     )
     store.close()
@@ -363,7 +319,7 @@ def calibrate(
 ) -> None:
     """Build the four calibration datasets from the plate world and fit the paper's
     interval rule: writes calibration.csv and feeding_calibration.json."""
-    _need_feeding_extra()
+    need_feeding_extra()
     from rich.progress import Progress
 
     from modularhil.feeding.calibration_data import (
@@ -376,7 +332,7 @@ def calibrate(
 
     if plates_per_kind < 2:
         raise fail("--plates-per-kind must be >= 2")
-    backends = _backends(weights)
+    backends = load_backends(weights)
     output_folder(out_dir, "--out")
     total = plates_per_kind * len(PLATES) * 2
     with Progress(console=out, transient=True) as bar:
@@ -409,7 +365,7 @@ def train(
     seed: SeedOpt = 0,
 ) -> None:
     """Train the four offline models on generated plates (reproducible from the seed)."""
-    _need_feeding_extra()
+    need_feeding_extra()
     from modularhil.feeding.train import train_offline_backends
 
     path = train_offline_backends(seed=seed, out=output_file(out_path, "--out"))

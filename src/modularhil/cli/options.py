@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from pathlib import Path
 from typing import Annotated
 
 import typer
@@ -145,3 +146,12 @@ SeedOpt = Annotated[
     typer.Option(min=0, max=MAX_SEED, help="Seed: the same seed gives the same numbers."),
 ]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print a JSON object.")]
+WeightsOpt = Annotated[
+    Path | None, typer.Option(help="Offline model weights (.npz); default: the shipped ones.")
+]
+"""The feeding commands' offline models."""
+CalibrationOpt = Annotated[
+    Path | None,
+    typer.Option(help="Fitted module calibration (JSON); default: the shipped one."),
+]
+"""The feeding commands' module calibration."""

@@ -10,16 +10,14 @@ from typing import Annotated, Any
 
 import typer
 
-from modularhil.cli import app, fail, out, output_file
-from modularhil.cli.feeding import (
-    CalibrationOpt,
-    WeightsOpt,
-    _backends,
-    _confidences,
-    _need_feeding_extra,
+from modularhil.cli.common import app, fail, out, output_file
+from modularhil.cli.feeding_common import (
     feeding_app,
+    load_backends,
+    load_confidences,
+    need_feeding_extra,
 )
-from modularhil.cli.options import SeedOpt
+from modularhil.cli.options import CalibrationOpt, SeedOpt, WeightsOpt
 
 INTERFACES = ("web", "voice", "terminal")
 
@@ -94,9 +92,10 @@ def _interface(kind: str, host: str, port: int, token: str | None, images: Path)
     if kind == "web":
         return web
     try:
+        from modularhil.feeding.questions import VOCABULARY
         from modularhil.interfaces.voice import VoiceInterface
 
-        return VoiceInterface(fallback=web)
+        return VoiceInterface(fallback=web, vocabulary=VOCABULARY)
     except (ImportError, RuntimeError, OSError) as e:
         web.close()
         raise fail(str(e)) from None
@@ -129,6 +128,8 @@ def _open_log(log_type: Any, db: Path) -> Any:
         return log_type(db)
     except sqlite3.DatabaseError as e:
         raise fail(f"--db {db}: not a session database ({e})") from None
+    except ValueError as e:  # SchemaVersionError: written by a newer version
+        raise fail(f"--db {e}") from None
     except OSError as e:
         raise fail(f"--db {db}: cannot open ({e.strerror or e})") from None
 
@@ -165,7 +166,7 @@ def run_command(
     calibration: Path | None,
 ) -> None:
     """Everything is checked before anything is written: a refused run leaves no file."""
-    _need_feeding_extra()
+    need_feeding_extra()
     from modularhil.feeding.session import (
         ResumeError,
         SessionSpec,
@@ -203,7 +204,7 @@ def run_command(
             raise fail(str(e)) from None
     elif not db.is_file():
         raise fail(f"no session log {db}: nothing to resume (give the log with --db)")
-    backends, confidences = _backends(weights), _confidences(calibration)
+    backends, confidences = load_backends(weights), load_confidences(calibration)
     log = _open_log(SessionLog, output_file(db, "--db"))
     left = "bites"
     try:

@@ -9,7 +9,7 @@ from typing import Annotated, Any
 
 import typer
 
-from modularhil.cli import app, err, fail, out, output_folder, progress_bar
+from modularhil.cli.common import app, err, fail, load_or_fail, out, output_folder, progress_bar
 from modularhil.cli.options import (
     DEFAULT_LOW,
     MAX_EVIDENCE_MODULES,
@@ -349,8 +349,6 @@ def recommend(
         raise fail(f"unknown metric {metric!r} (choose from {', '.join(RANKABLE)})")
     try:
         if graph_file is not None:
-            from modularhil.cli import load_or_fail
-
             g = load_or_fail(graph_file)
             if len(g) + 1 > MAX_MODULES:
                 raise fail(

@@ -12,6 +12,7 @@ from modularhil.feeding.execution import (
     execute_attempt,
 )
 from modularhil.feeding.foods import FOODS, PLATES, SKILLS, Food
+from modularhil.feeding.modules import FeedingModule
 from modularhil.feeding.participant import (
     ParticipantProfile,
     SimulatedParticipant,
@@ -29,6 +30,7 @@ __all__ = [
     "AttemptResult",
     "Backends",
     "BiteAcquisition",
+    "FeedingModule",
     "Food",
     "Item",
     "ModuleConfidences",

@@ -17,8 +17,10 @@ that model over the four modules' fault states (16 vectors) for one bite:
   then still fails with probability ``residual``. Executions count until a module
   re-runs (after an answer): then the configuration, and the priors, are new.
 
-:meth:`view` gives the selectors the posterior confidences, and
-:meth:`success_now` feeds :class:`~modularhil.querying.KnownFailureGuard`.
+:meth:`observe` reads the loop's events; :meth:`view` gives the selectors the
+posterior confidences and :meth:`success_now` feeds
+:class:`~modularhil.querying.KnownFailureGuard`: a
+:class:`~modularhil.evidence_aware.Belief` for ``RecoveryLoop(belief=...)``.
 """
 
 from __future__ import annotations
@@ -33,17 +35,16 @@ import numpy as np
 from modularhil.events import Event, ExecutionEvent, ForwardPass, QueryEvent
 from modularhil.feeding.confidence import MODULES
 from modularhil.feeding.execution import RESIDUAL_FAILURE
+from modularhil.feeding.modules import OUTPUT_KEY, FeedingModule
 from modularhil.view import SelectionView
-
-KEYS = {"food_type": "food", "bounding_box": "box", "skill": "skill", "skill_parameters": "params"}
 
 
 def differs(module: str, output: Any, answer: Any, tolerance_px: float = 8.0) -> bool:
     """Whether a person's answer corrects the module's output (not merely re-states it)."""
     out, ans = output or {}, answer or {}
-    key = KEYS[module]
+    key = OUTPUT_KEY[FeedingModule(module)]
     a, b = out.get(key), ans.get(key)
-    if module == "bounding_box" and out.get("food") != ans.get("food"):
+    if module == FeedingModule.BOUNDING_BOX and out.get("food") != ans.get("food"):
         return True
     if isinstance(a, Sequence) and isinstance(b, Sequence) and not isinstance(a, str):
         if len(a) != len(b):
@@ -69,7 +70,7 @@ class ChainEvidence:
         self.confidences: dict[str, float] = {}
 
     # -- evidence, from the loop's events ----------------------------------------------
-    def __call__(self, event: Event) -> None:
+    def observe(self, event: Event) -> None:
         if isinstance(event, ForwardPass):
             # Modules that re-ran hold new outputs: their prior is their new confidence,
             # and earlier outcomes were about another configuration, so they are dropped.

@@ -39,6 +39,7 @@ from modularhil.feeding.confidence import (
 )
 from modularhil.feeding.execution import parameters_ok
 from modularhil.feeding.foods import FOODS, PLATES
+from modularhil.feeding.modules import FeedingModule
 from modularhil.feeding.pipeline import Backends, crop, crop_box
 from modularhil.feeding.plate import Plate, generate_plate
 
@@ -75,7 +76,7 @@ def build_rows(
         for r, cand in enumerate(ranked[:k], start=1):
             rows.append(
                 {
-                    "module": module,
+                    "module": str(module),
                     "instance": inst,
                     "rank": r,
                     "candidate": cand.label,
@@ -88,7 +89,7 @@ def build_rows(
     def score_row(module: str, inst: str, score: float, ok: bool) -> None:
         rows.append(
             {
-                "module": module,
+                "module": str(module),
                 "instance": inst,
                 "rank": 1,
                 "candidate": "",
@@ -108,26 +109,26 @@ def build_rows(
             else:
                 present = [r.label for r in ranked if r.label in on_plate]
                 truth = present[0] if present else (on_plate[0] if on_plate else top)
-            label_rows("food_type", inst, ranked, truth, 5)
+            label_rows(FeedingModule.FOOD_TYPE, inst, ranked, truth, 5)
         for food in on_plate:
             for j, det in enumerate(backends.boxes.detect(plate.image, food)):
                 item = plate.item_in_box(det.box)
                 ok = item is not None and item.food == food
-                score_row("bounding_box", f"{inst}-{food}-{j}", float(det.score), ok)
+                score_row(FeedingModule.BOUNDING_BOX, f"{inst}-{food}-{j}", float(det.score), ok)
                 if not ok or item is None:
                     continue
                 c = crop(plate.image, det.box)
                 skill = FOODS[food].skill
-                label_rows("skill", f"{inst}-{food}-{j}", backends.skills.choose(food, c), skill, 3)
+                ranked3 = backends.skills.choose(food, c)
+                label_rows(FeedingModule.SKILL, f"{inst}-{food}-{j}", ranked3, skill, 3)
                 x1, y1, _, _ = crop_box(det.box, plate.image.shape)
                 size = (int(plate.image.shape[0]), int(plate.image.shape[1]))
                 pred = backends.params.predict(skill, c, det.box, size)
                 p = pred.params
                 params = (p[0] + x1, p[1] + y1, p[2] + x1, p[3] + y1)
                 ok4 = parameters_ok(plate, item, skill, params)
-                score_row(
-                    "skill_parameters", f"{inst}-{food}-{j}", variance_score(pred.variance), ok4
-                )
+                score = variance_score(pred.variance)
+                score_row(FeedingModule.SKILL_PARAMETERS, f"{inst}-{food}-{j}", score, ok4)
         if progress is not None:
             progress(n + 1)
     return rows
@@ -149,8 +150,8 @@ def fit_confidences(rows: Sequence[dict[str, Any]]) -> ModuleConfidences:
     cals = {}
     for m in MODULES:
         if m not in data:
-            raise ValueError(f"the calibration data has no rows for module {m!r}")
+            raise ValueError(f"the calibration data has no rows for module {m.value!r}")
         cal = IntervalCalibrator(DIRECTIONS[m]).fit(data[m])
-        cal.module = m
-        cals[m] = cal
+        cal.module = m.value
+        cals[m.value] = cal
     return ModuleConfidences(cals)

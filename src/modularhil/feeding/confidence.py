@@ -18,14 +18,15 @@ from pathlib import Path
 from typing import Any
 
 from modularhil.calibration import IntervalCalibrator
+from modularhil.feeding.modules import MODULES, FeedingModule
 
-MODULES = ("food_type", "bounding_box", "skill", "skill_parameters")
-"""M1-M4 in pipeline order (the graph's module names)."""
-DIRECTIONS = {
-    "food_type": "higher",
-    "bounding_box": "higher",
-    "skill": "higher",
-    "skill_parameters": "lower",  # MC-dropout variance: smaller is surer
+__all__ = ["DIRECTIONS", "MODULES", "SHIPPED", "ModuleConfidences", "variance_score"]
+
+DIRECTIONS: dict[FeedingModule, str] = {
+    FeedingModule.FOOD_TYPE: "higher",
+    FeedingModule.BOUNDING_BOX: "higher",
+    FeedingModule.SKILL: "higher",
+    FeedingModule.SKILL_PARAMETERS: "lower",  # MC-dropout variance: smaller is surer
 }
 SHIPPED = "feeding_calibration.json"
 
@@ -47,10 +48,12 @@ class ModuleConfidences:
     def __init__(self, calibrators: Mapping[str, IntervalCalibrator]) -> None:
         missing = [m for m in MODULES if m not in calibrators]
         if missing:
-            raise ValueError(f"no calibrator for module {missing[0]!r}")
+            raise ValueError(f"no calibrator for module {missing[0].value!r}")
         for m in MODULES:
             if calibrators[m].direction != DIRECTIONS[m]:
-                raise ValueError(f"module {m!r}: calibrator direction must be {DIRECTIONS[m]!r}")
+                raise ValueError(
+                    f"module {m.value!r}: calibrator direction must be {DIRECTIONS[m]!r}"
+                )
         self.calibrators = dict(calibrators)
 
     def binary(self, module: str, score: float) -> float:
@@ -62,18 +65,18 @@ class ModuleConfidences:
         return float(self.calibrators[module].normalised([score])[0])
 
     def to_dict(self) -> dict[str, Any]:
-        return {m: self.calibrators[m].to_dict() for m in MODULES}
+        return {m.value: self.calibrators[m].to_dict() for m in MODULES}
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> ModuleConfidences:
         cals = {}
         for m in MODULES:
             if m not in data:
-                raise ValueError(f"calibration file has no entry for module {m!r}")
+                raise ValueError(f"calibration file has no entry for module {m.value!r}")
             d = data[m]
             cal = IntervalCalibrator.from_params(d["params"], d.get("direction", DIRECTIONS[m]))
-            cal.module = m
-            cals[m] = cal
+            cal.module = m.value
+            cals[m.value] = cal
         return cls(cals)
 
     def save(self, path: str | Path) -> Path:
@@ -96,4 +99,4 @@ class ModuleConfidences:
         return cls.from_dict(json.loads(text))
 
     def describe(self) -> dict[str, dict[str, Any]]:
-        return {m: self.calibrators[m].params() for m in MODULES}
+        return {m.value: self.calibrators[m].params() for m in MODULES}

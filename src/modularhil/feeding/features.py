@@ -36,7 +36,6 @@ MIN_PIXELS = 30
 """Components smaller than this are noise, not food."""
 
 APPEARANCE_FEATURES = 9
-REGION_FEATURES = 12
 
 
 def local_std(grey: F64, size: int = 3) -> F64:

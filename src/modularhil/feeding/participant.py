@@ -14,6 +14,7 @@ workload scaling (how demanding they find queries), drawn from a seed.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -21,6 +22,7 @@ import numpy as np
 
 from modularhil.feeding.execution import correct_parameters
 from modularhil.feeding.foods import FOODS, SKILLS
+from modularhil.feeding.modules import FeedingModule
 from modularhil.feeding.plate import Item, Plate
 from modularhil.recovery import Query
 
@@ -67,6 +69,12 @@ class SimulatedParticipant:
         self.profile = profile
         self.plate = plate
         self.rng = rng
+        self._answer_about: dict[FeedingModule, Callable[[Query], dict[str, Any]]] = {
+            FeedingModule.FOOD_TYPE: self._food_type,
+            FeedingModule.BOUNDING_BOX: self._bounding_box,
+            FeedingModule.SKILL: self._skill,
+            FeedingModule.SKILL_PARAMETERS: self._skill_parameters,
+        }
 
     def _remaining_foods(self) -> list[str]:
         return [f for f in self.plate.foods if self.plate.visible_items(f)]
@@ -82,10 +90,11 @@ class SimulatedParticipant:
         return right
 
     def answer(self, query: Query) -> Any:
-        handler = getattr(self, "_" + query.module, None)
-        if handler is None:
-            raise ValueError(f"a participant cannot answer about module {query.module!r}")
-        return handler(query)
+        try:
+            module = FeedingModule(query.module)
+        except ValueError:
+            raise ValueError(f"a participant cannot answer about module {query.module!r}") from None
+        return self._answer_about[module](query)
 
     def _food_type(self, query: Query) -> dict[str, Any]:
         remaining = self._remaining_foods()
@@ -99,7 +108,7 @@ class SimulatedParticipant:
         return {"food": self._maybe_wrong(food, remaining or [food]), "ranked": [[food, 100.0]]}
 
     def _bounding_box(self, query: Query) -> dict[str, Any]:
-        food = query.inputs["food_type"].get("food")
+        food = query.inputs[FeedingModule.FOOD_TYPE].get("food")
         remaining = self._remaining_foods()
         if food not in remaining and remaining:
             food = remaining[int(self.rng.integers(len(remaining)))]
@@ -122,14 +131,14 @@ class SimulatedParticipant:
         return None if box is None else self.plate.item_in_box(tuple(box))
 
     def _skill(self, query: Query) -> dict[str, Any]:
-        parent = dict(query.inputs["bounding_box"])
+        parent = dict(query.inputs[FeedingModule.BOUNDING_BOX])
         item = self._item_in_current_box(parent)
         food = item.food if item is not None else parent.get("food")
         right = FOODS[food].skill if food in FOODS else "skewer"
         return {**parent, "skill": self._maybe_wrong(right, list(SKILLS)), "ranked": []}
 
     def _skill_parameters(self, query: Query) -> dict[str, Any]:
-        parent = dict(query.inputs["skill"])
+        parent = dict(query.inputs[FeedingModule.SKILL])
         parent.pop("ranked", None)
         parent.pop("retrieved", None)
         item = self._item_in_current_box(parent)

@@ -56,10 +56,11 @@ from modularhil.feeding.backends.base import (
     SkillBackend,
     percentages,
 )
-from modularhil.feeding.confidence import MODULES, ModuleConfidences, variance_score
+from modularhil.feeding.confidence import ModuleConfidences, variance_score
 from modularhil.feeding.embedding import CachedEmbedder, FoodEmbedder
 from modularhil.feeding.foods import FOODS, PLATES, SKILLS
 from modularhil.feeding.memo import Memo, content_key
+from modularhil.feeding.modules import MODULE_NAMES, FeedingModule
 from modularhil.feeding.workload import BITE_ACQUISITION_TYPES, bite_acquisition_workload
 from modularhil.graph import ModuleGraph, chain
 from modularhil.recovery import ModuleOutput, ModulePolicy, Query
@@ -177,15 +178,15 @@ class BiteAcquisition:
             return base if cost_scale == 1.0 else (lambda t, h: cost_scale * base(t, h))
 
         return chain(
-            list(MODULES),
+            list(MODULE_NAMES),
             confidence=1.0,
-            query_cost=[scaled(m) for m in MODULES],
+            query_cost=[scaled(m) for m in MODULE_NAMES],
             expert_confidence=self.expert_confidence,
             name="bite-acquisition",
         )
 
     def _confidence(self, module: str, score: float, retrieved: bool = False) -> float:
-        if self.heterogeneity and module != "skill_parameters":
+        if self.heterogeneity and module != FeedingModule.SKILL_PARAMETERS:
             return self.confidences.normalised(module, score)
         if retrieved:
             # A reused correction at similarity >= the threshold is confident: the
@@ -216,7 +217,7 @@ class BiteAcquisition:
             retrieved = False
             if self.feedback is not None:
                 hit = self._retrieve(
-                    "food_type", self.embedder.embed_image(image), ranked, list(FOODS)
+                    FeedingModule.FOOD_TYPE, self.embedder.embed_image(image), ranked, list(FOODS)
                 )
                 if hit is not None:
                     ranked, retrieved = hit, True
@@ -231,26 +232,28 @@ class BiteAcquisition:
             if self.heterogeneity and fault_draw[0] < FAULT_RATE:
                 out = {**out, "food": FAULTY_LABELS[fault_draw[1]], "injected_fault": True}
                 return ModuleOutput(out, FAULTY_CONFIDENCE)
-            return ModuleOutput(out, self._confidence("food_type", top.score, retrieved))
+            return ModuleOutput(
+                out, self._confidence(FeedingModule.FOOD_TYPE, top.score, retrieved)
+            )
 
         def bounding_box(inputs: Mapping[str, Any]) -> ModuleOutput:
-            food = inputs["food_type"].get("food")
+            food = inputs[FeedingModule.FOOD_TYPE].get("food")
             dets = self.models.detect(image, food) if food else []
             if not dets:
                 return ModuleOutput({"food": food, "box": None, "score": 0.0}, 0.0)
             best = dets[0]
             out = {"food": food, "box": [float(v) for v in best.box], "score": float(best.score)}
-            return ModuleOutput(out, self._confidence("bounding_box", best.score))
+            return ModuleOutput(out, self._confidence(FeedingModule.BOUNDING_BOX, best.score))
 
         def skill(inputs: Mapping[str, Any]) -> ModuleOutput:
-            parent = dict(inputs["bounding_box"])
+            parent = dict(inputs[FeedingModule.BOUNDING_BOX])
             food, box = parent.get("food"), parent.get("box")
             c = crop(image, box) if box is not None else image
             ranked = self.models.choose(food or "", c)
             retrieved = False
             if self.feedback is not None and food:
                 hit = self._retrieve(
-                    "skill", self.embedder.embed_image_text(c, food), ranked, SKILLS
+                    FeedingModule.SKILL, self.embedder.embed_image_text(c, food), ranked, SKILLS
                 )
                 if hit is not None:
                     ranked, retrieved = hit, True
@@ -263,11 +266,15 @@ class BiteAcquisition:
                 "ranked": [[r.label, r.score] for r in ranked],
                 "retrieved": retrieved,
             }
-            conf = self._confidence("skill", top.score, retrieved) if box is not None else 0.0
+            conf = (
+                self._confidence(FeedingModule.SKILL, top.score, retrieved)
+                if box is not None
+                else 0.0
+            )
             return ModuleOutput(out, conf)
 
         def skill_parameters(inputs: Mapping[str, Any]) -> ModuleOutput:
-            parent = dict(inputs["skill"])
+            parent = dict(inputs[FeedingModule.SKILL])
             parent.pop("ranked", None)
             parent.pop("retrieved", None)
             box, sk = parent.get("box"), parent.get("skill")
@@ -280,14 +287,17 @@ class BiteAcquisition:
             params = [px1 + x1, py1 + y1, px2 + x1, py2 + y1]
             out = {**parent, "params": params, "variance": float(pred.variance)}
             return ModuleOutput(
-                out, self.confidences.binary("skill_parameters", variance_score(pred.variance))
+                out,
+                self.confidences.binary(
+                    FeedingModule.SKILL_PARAMETERS, variance_score(pred.variance)
+                ),
             )
 
         return {
-            "food_type": food_type,
-            "bounding_box": bounding_box,
-            "skill": skill,
-            "skill_parameters": skill_parameters,
+            FeedingModule.FOOD_TYPE: food_type,
+            FeedingModule.BOUNDING_BOX: bounding_box,
+            FeedingModule.SKILL: skill,
+            FeedingModule.SKILL_PARAMETERS: skill_parameters,
         }
 
     # -- feedback ------------------------------------------------------------------
@@ -299,24 +309,23 @@ class BiteAcquisition:
         food other than M1's is M1's correction too. Returns the modules stored."""
         if self.feedback is None:
             return []
-        stored = []
-        if query.module == "food_type" and answer.get("food"):
-            self.feedback.add(
-                "food_type", self.embedder.embed_image(image), answer["food"], session=session
-            )
-            stored.append("food_type")
-        elif query.module == "bounding_box":
-            asked_for = query.inputs.get("food_type", {}).get("food")
+        m1, m3 = FeedingModule.FOOD_TYPE, FeedingModule.SKILL
+        stored: list[str] = []
+        if query.module == m1 and answer.get("food"):
+            self.feedback.add(m1, self.embedder.embed_image(image), answer["food"], session=session)
+            stored.append(m1.value)
+        elif query.module == FeedingModule.BOUNDING_BOX:
+            asked_for = query.inputs.get(m1, {}).get("food")
             if answer.get("food") and answer.get("food") != asked_for:
                 self.feedback.add(
-                    "food_type", self.embedder.embed_image(image), answer["food"], session=session
+                    m1, self.embedder.embed_image(image), answer["food"], session=session
                 )
-                stored.append("food_type")
-        elif query.module == "skill" and answer.get("skill"):
-            parent = query.inputs.get("bounding_box", {})
+                stored.append(m1.value)
+        elif query.module == m3 and answer.get("skill"):
+            parent = query.inputs.get(FeedingModule.BOUNDING_BOX, {})
             food, box = parent.get("food"), parent.get("box")
             if food and box is not None:
                 emb = self.embedder.embed_image_text(crop(image, box), food)
-                self.feedback.add("skill", emb, answer["skill"], label=food, session=session)
-                stored.append("skill")
+                self.feedback.add(m3, emb, answer["skill"], label=food, session=session)
+                stored.append(m3.value)
         return stored

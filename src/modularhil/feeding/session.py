@@ -18,7 +18,9 @@ arrives (``received_answers``), so one given just before a crash is not asked fo
 again either. If the replay disagrees with the log
 (the code or the models changed) it stops with :class:`ResumeError` instead of
 guessing. The feedback store is rebuilt by the same replay, so retrieval sees
-exactly the corrections it saw before.
+exactly the corrections it saw before. The replay itself is the shared
+:mod:`modularhil.interfaces.resume`; this module is what is particular to a feeding
+session: its spec, its plate, its questions and what the robot says it does.
 """
 
 from __future__ import annotations
@@ -29,6 +31,8 @@ from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from modularhil.events import Event
 from modularhil.feedback import FeedbackStore
 from modularhil.feeding.confidence import ModuleConfidences
@@ -36,16 +40,23 @@ from modularhil.feeding.embedding import CachedEmbedder, FoodEmbedder
 from modularhil.feeding.foods import PLATES
 from modularhil.feeding.pipeline import Backends, BiteAcquisition
 from modularhil.feeding.plate import Plate, generate_plate
+from modularhil.feeding.questions import PlateQuestions
 from modularhil.feeding.study import METHODS, bite_rng, build_method, plate_seed, play_plate
 from modularhil.interfaces.base import Interface, InterfaceHuman, TimeoutPolicy
 from modularhil.interfaces.questions import Question
+from modularhil.interfaces.resume import Replay, ReplayingHuman, ResumeError
 from modularhil.interfaces.sessionlog import SessionLog
-from modularhil.recovery import Executor, Human, NoAnswer, Query
+from modularhil.recovery import Executor, Human
 from modularhil.sqlitefiles import remove_database
 
-
-class ResumeError(RuntimeError):
-    """The session cannot be resumed (unknown, finished, or its log disagrees)."""
+__all__ = [
+    "ResumeError",
+    "SessionResult",
+    "SessionSpec",
+    "load_spec",
+    "run_session",
+    "session_state",
+]
 
 
 @dataclass(frozen=True)
@@ -67,6 +78,7 @@ class SessionSpec:
     questionnaire: bool = True
     timeout_s: float | None = None
     on_timeout: str = "act"
+    """``act`` or ``ask-again`` (:data:`~modularhil.interfaces.base.TimeoutAction`)."""
     retry_after_s: float = 30.0
 
     def __post_init__(self) -> None:
@@ -80,17 +92,17 @@ class SessionSpec:
             raise ValueError(f"unknown method {self.method!r} (choose from {', '.join(METHODS)})")
         if self.bites < 1 or self.attempts < 1:
             raise ValueError("bites and attempts must be >= 1")
-        TimeoutPolicy(self.timeout_s, self.on_timeout, self.retry_after_s)  # type: ignore[arg-type]
+        TimeoutPolicy.of(self.timeout_s, self.on_timeout, self.retry_after_s)  # its checks
 
     @property
     def policy(self) -> TimeoutPolicy:
-        return TimeoutPolicy(self.timeout_s, self.on_timeout, self.retry_after_s)  # type: ignore[arg-type]
+        return TimeoutPolicy.of(self.timeout_s, self.on_timeout, self.retry_after_s)
 
     @property
     def plate_seed(self) -> int:
         return plate_seed(self.seed, 0, self.plate)
 
-    def rng_for(self, bite: int, stream: int) -> Any:
+    def rng_for(self, bite: int, stream: int) -> np.random.Generator:
         return bite_rng(self.seed, 0, self.plate, bite, stream)
 
     def to_dict(self) -> dict[str, Any]:
@@ -126,95 +138,6 @@ def load_spec(log: SessionLog, session: str) -> SessionSpec:
         raise ResumeError(f"session {session!r} was not started by a live run ({e})") from None
 
 
-_COMPARED: dict[str, tuple[str, ...]] = {
-    "query": ("module", "answer"),
-    "unanswered": ("module",),
-    "execution": ("success",),
-    "forward": ("recomputed",),
-}
-"""What a replayed event must share with its logged one (timings never match)."""
-
-
-class _Replay:
-    """The logged prefix of each bite: answers to give back, events to check."""
-
-    def __init__(self, log: SessionLog, session: str, logged: dict[int, list[dict[str, Any]]]):
-        self.log, self.session = log, session
-        self.logged = logged
-        self.checked: dict[int, int] = {}
-        self.answers: dict[int, list[dict[str, Any]]] = {
-            b: [e for e in evs if e["type"] in ("query", "unanswered")] for b, evs in logged.items()
-        }
-        self.executions = {
-            b: sum(e["type"] == "execution" for e in evs) for b, evs in logged.items()
-        }
-        self.replayed = 0
-
-    def record(self, bite: int, event: Event) -> None:
-        """Check ``event`` against the log where the log has it; write it where not."""
-        k = self.checked.get(bite, 0)
-        logged = self.logged.get(bite, [])
-        if k < len(logged):
-            self._check(bite, k, logged[k], event)
-            self.checked[bite] = k + 1
-            self.replayed += 1
-            return
-        self.log.event(self.session, bite, event)
-
-    def _check(self, bite: int, k: int, logged: dict[str, Any], event: Event) -> None:
-        now = event.to_dict()
-        same = logged["type"] == now["type"] and all(
-            logged[f] == now[f] for f in _COMPARED.get(event.kind, ())
-        )
-        if not same:
-            raise ResumeError(
-                f"session {self.session!r}, bite {bite}, event {k + 1}: the log has "
-                f"{_describe(logged)} but the robot now does {_describe(now)}; "
-                "were the code, the models or the calibration changed since it ran?"
-            )
-
-    def next_answer(self, bite: int) -> dict[str, Any] | None:
-        pending = self.answers.get(bite)
-        return pending.pop(0) if pending else None
-
-    def replaying_execution(self, bite: int, done: int) -> bool:
-        return done < int(self.executions.get(bite, 0))
-
-
-def _describe(e: Mapping[str, Any]) -> str:
-    kind = e.get("type")
-    if kind in ("query", "unanswered"):
-        return f"a {kind} about {e.get('module')!r}"
-    if kind == "execution":
-        return f"an execution that {'succeeded' if e.get('success') else 'failed'}"
-    return f"a {kind} event"
-
-
-class _ReplayingHuman:
-    """Gives the logged answers of a bite back in order, then asks the person."""
-
-    def __init__(self, replay: _Replay, bite: int, live: InterfaceHuman):
-        self.replay, self.bite, self.live = replay, bite, live
-
-    def answer(self, query: Query) -> Any:
-        logged = self.replay.next_answer(self.bite)
-        if logged is None:
-            received = self.replay.log.received_answer(self.replay.session, self.live.next_id)
-            if received is not None and received[0] == query.module:
-                self.live.skip()  # answered just before the crash: not asked again
-                return received[1]
-            return self.live.answer(query)
-        if logged["module"] != query.module:
-            raise ResumeError(
-                f"bite {self.bite}: the log answered {logged['module']!r} but the robot now "
-                f"asks about {query.module!r}; were the code or the models changed?"
-            )
-        self.live.skip()  # keep question ids as they were
-        if logged["type"] == "unanswered":
-            raise NoAnswer(str(logged.get("reason", "timeout")), float(logged["waited_s"]))
-        return logged["answer"]
-
-
 class _Announcing:
     """Tells the person what the robot does before and after each live execution."""
 
@@ -240,6 +163,41 @@ class _Announcing:
             else:
                 self.interface.status("failed", "That did not work. Let me think again.")
         return ok
+
+
+class _LiveBites:
+    """The :class:`~modularhil.feeding.study.BiteHooks` of a session with a person:
+    each bite's questions go to the person through ``human`` (after the logged
+    answers, on a resume), every event is checked against the log or written to it,
+    and the person is told what the robot does."""
+
+    def __init__(
+        self, spec: SessionSpec, interface: Interface, replay: Replay, human: InterfaceHuman
+    ) -> None:
+        self.spec, self.interface, self.replay, self.live = spec, interface, replay, human
+
+    @property
+    def session(self) -> str:
+        return self.spec.id
+
+    def rng(self, bite: int, stream: int) -> np.random.Generator:
+        return self.spec.rng_for(bite, stream)
+
+    def human(self, plate: Plate, bite: int) -> Human:
+        self.live.new_episode(bite + 1, PlateQuestions(plate.image, plate.foods))
+        if not self.replay.has_answers(bite + 1):
+            self.interface.status(
+                "thinking", f"Bite {bite + 1} of {self.spec.bites}: let me look at the plate."
+            )
+        return ReplayingHuman(self.replay, bite + 1, self.live)
+
+    def on_event(self, bite: int, event: Event) -> None:
+        self.replay.record(bite + 1, event)
+
+    def executor(self, bite: int, executor: Executor) -> Executor:
+        return _Announcing(
+            executor, self.interface, lambda done: self.replay.replaying_execution(bite + 1, done)
+        )
 
 
 def run_session(
@@ -279,7 +237,7 @@ def run_session(
             config={"spec": spec.to_dict()},
         )
         logged, recorded = {}, set()
-    replay = _Replay(log, spec.id, logged)
+    replay = Replay(log, spec.id, logged)
     finished = existing is not None and existing["status"] == "completed"
 
     bites: list[dict[str, Any]] = log.session_bites(spec.id) if finished else []
@@ -313,7 +271,7 @@ def session_state(log: SessionLog, spec: SessionSpec) -> str:
 def _play(
     spec: SessionSpec,
     interface: Interface,
-    replay: _Replay,
+    replay: Replay,
     log: SessionLog,
     backends: Backends,
     confidences: ModuleConfidences,
@@ -340,34 +298,18 @@ def _play(
 
     human = InterfaceHuman(interface, spec.policy, on_answer=keep)
     plate = generate_plate(spec.plate, spec.plate_seed)
-
-    def human_for(p: Plate, b: int) -> Human:
-        human.new_bite(b + 1, p.image, p.foods)
-        if not replay.answers.get(b + 1):
-            interface.status("thinking", f"Bite {b + 1} of {spec.bites}: let me look at the plate.")
-        return _ReplayingHuman(replay, b + 1, human)
-
-    def wrap(b: int, executor: Executor) -> Executor:
-        return _Announcing(
-            executor, interface, lambda done: replay.replaying_execution(b + 1, done)
-        )
-
     selector, algorithm = build_method(spec.method)
     try:
         return play_plate(
             pipeline,
             plate,
-            human_for,
+            _LiveBites(spec, interface, replay, human),
             selector,
             algorithm,
             bites=spec.bites,
             attempts=spec.attempts,
-            rng_for=spec.rng_for,
-            session=spec.id,
-            on_event=lambda b, e: replay.record(b + 1, e),
             images=Path(images) if images is not None else None,
             evidence=spec.evidence and spec.method != "never",
-            wrap_executor=wrap,
         )
     finally:
         if store is not None:

@@ -21,9 +21,8 @@ import tempfile
 import zlib
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
-from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -38,18 +37,19 @@ from modularhil.feeding.participant import ParticipantProfile, SimulatedParticip
 from modularhil.feeding.pipeline import Backends, BiteAcquisition, CachedBackends
 from modularhil.feeding.plate import Plate, generate_plate
 from modularhil.interfaces.sessionlog import SessionLog
-from modularhil.querying import KnownFailureGuard, QueryingAlgorithm, make_algorithm
+from modularhil.method import Method
+from modularhil.querying import QueryingAlgorithm
 from modularhil.recovery import Executor, Human, Query, RecoveryLoop
-from modularhil.selectors import GraphQuery, ModuleSelector, make_selector
+from modularhil.selectors import ModuleSelector
 from modularhil.sqlitefiles import remove_database
 
-METHODS: dict[str, tuple[str, str]] = {
-    "ours": ("graph", "quc-wa"),
-    "never": ("never", "query-then-execute"),
-    "always": ("topo", "query-for-all"),
-    "confidence": ("confidence", "quc-wa"),
+METHODS: dict[str, Method] = {
+    "ours": Method("graph", "quc-wa"),
+    "never": Method("never", "query-then-execute"),
+    "always": Method("topo", "query-for-all"),
+    "confidence": Method("confidence", "quc-wa"),
 }
-"""The paper's study methods: (selector, querying algorithm)."""
+"""The paper's study methods by their short name."""
 METHOD_LABELS = {
     "ours": "Ours (GraphQuery + QUC-WA)",
     "never": "Never Query",
@@ -62,10 +62,10 @@ STUDY_PLATE_SEEDS = 100_000
 
 
 def build_method(name: str) -> tuple[ModuleSelector, QueryingAlgorithm]:
+    """A fresh selector and querying algorithm for the study method ``name``."""
     if name not in METHODS:
         raise ValueError(f"unknown method {name!r} (choose from {', '.join(METHODS)})")
-    sel, alg = METHODS[name]
-    return (GraphQuery() if sel == "graph" else make_selector(sel)), make_algorithm(alg)
+    return METHODS[name].build()
 
 
 @dataclass(frozen=True)
@@ -161,60 +161,104 @@ class _LearningHuman:
         return ans
 
 
-def _notify(listeners: Sequence[Callable[[Event], None]], event: Event) -> None:
-    for listen in listeners:
-        listen(event)
+class BiteHooks(Protocol):
+    """What the session playing a plate gives :func:`play_plate`, bite by bite
+    (``bite`` counts from 0): the simulated study's participants
+    (:class:`SimulatedBites`) and a live session with a person
+    (:mod:`modularhil.feeding.session`) alike."""
+
+    @property
+    def session(self) -> str:
+        """The session's id: names its attempt images and tags its corrections."""
+        ...
+
+    def rng(self, bite: int, stream: int) -> np.random.Generator:
+        """The world's noise: stream 1 the execution, 2 the person, 3 the modules."""
+        ...
+
+    def human(self, plate: Plate, bite: int) -> Human:
+        """Who answers this bite's questions (``plate``: as it is now)."""
+        ...
+
+    def on_event(self, bite: int, event: Event) -> None:
+        """Each event of the bite's recovery episode, as it happens."""
+        ...
+
+    def executor(self, bite: int, executor: Executor) -> Executor:
+        """The robot's executions for this bite (``executor``, or a wrapper of it that,
+        say, tells the person what the robot is doing)."""
+        ...
+
+
+@dataclass(frozen=True)
+class SimulatedBites:
+    """:class:`BiteHooks` of a simulated participant: bite ``b``'s answers come from a
+    :class:`~modularhil.feeding.participant.SimulatedParticipant` seeded by
+    ``rng_for(b, 2)``; ``listener`` (if any) hears every event."""
+
+    profile: ParticipantProfile
+    rng_for: Callable[[int, int], np.random.Generator]
+    session: str = ""
+    listener: Callable[[int, Event], None] | None = None
+
+    def rng(self, bite: int, stream: int) -> np.random.Generator:
+        return self.rng_for(bite, stream)
+
+    def human(self, plate: Plate, bite: int) -> Human:
+        return SimulatedParticipant(self.profile, plate, self.rng(bite, 2))
+
+    def on_event(self, bite: int, event: Event) -> None:
+        if self.listener is not None:
+            self.listener(bite, event)
+
+    def executor(self, bite: int, executor: Executor) -> Executor:
+        return executor
 
 
 def play_plate(
     pipeline: BiteAcquisition,
     plate: Plate,
-    human_for: Callable[[Plate, int], Human],
+    hooks: BiteHooks,
     selector: ModuleSelector,
     algorithm: QueryingAlgorithm,
     *,
     bites: int = 5,
     attempts: int = 3,
     cost_scale: float = 1.0,
-    rng_for: Callable[[int, int], np.random.Generator],
-    session: str = "",
-    on_event: Callable[[int, Event], None] | None = None,
     images: Path | None = None,
     evidence: bool = False,
-    wrap_executor: Callable[[int, Executor], Executor] | None = None,
 ) -> list[dict[str, Any]]:
     """Acquire ``bites`` items from ``plate``, one recovery episode each (an acquired
-    item leaves the plate). ``rng_for(bite, stream)`` seeds the world's noise.
+    item leaves the plate); ``hooks`` (:class:`BiteHooks`) seed the world's noise,
+    give each bite's human, hear its events and may wrap its executions.
     ``evidence``: the evidence-aware option (:mod:`modularhil.feeding.belief`).
-    ``wrap_executor(bite, executor)`` may wrap the robot's executions (e.g. to tell
-    the person what it is doing)."""
+    Returns one row per bite (``bite`` from 1, ``success``, ``queries``,
+    ``executions``, ``query_cost``, ``reason``, ``food``, and the episode's
+    ``record``)."""
     graph = pipeline.graph(cost_scale)
+    session = hooks.session
     out = []
     for b in range(bites):
         if not plate.visible_items():
             break
         executor = PlateExecutor(
-            plate, rng_for(b, 1), images=images, prefix=f"{session or 'bite'}-bite{b + 1}"
+            plate, hooks.rng(b, 1), images=images, prefix=f"{session or 'bite'}-bite{b + 1}"
         )
-        human = _LearningHuman(human_for(plate, b), pipeline, plate.image, session)
-        listeners: list[Callable[[Event], None]] = []
-        if on_event is not None:
-            listeners.append(partial(on_event, b))
-        alg, transform = algorithm, None
-        if evidence:
-            belief = ChainEvidence()
-            listeners.append(belief)
-            alg, transform = KnownFailureGuard(algorithm, belief.success_now), belief.view
+        human = _LearningHuman(hooks.human(plate, b), pipeline, plate.image, session)
+
+        def on_event(event: Event, b: int = b) -> None:
+            hooks.on_event(b, event)
+
         loop = RecoveryLoop(
             graph,
-            pipeline.policies(plate.image, rng_for(b, 3)),
+            pipeline.policies(plate.image, hooks.rng(b, 3)),
             selector,
-            alg,
+            algorithm,
             max_executions=attempts,
-            on_event=partial(_notify, listeners) if listeners else None,
-            view_transform=transform,
+            on_event=on_event,
+            belief=ChainEvidence() if evidence else None,
         )
-        acting: Executor = executor if wrap_executor is None else wrap_executor(b, executor)
+        acting = hooks.executor(b, executor)
         record = loop.run(plate.image, human, acting, bite=b + 1, plate=plate.name)
         last = executor.results[-1] if executor.results else None
         food = None
@@ -310,14 +354,11 @@ class _Session:
     def rng_for(self, bite: int, stream: int) -> np.random.Generator:
         return bite_rng(self.config.seed, self.k, self.plate, bite, stream)
 
-    def human_for(self, plate: Plate, bite: int) -> Human:
-        return SimulatedParticipant(self.profile, plate, self.rng_for(bite, 2))
-
     def run(self, pipeline: BiteAcquisition, log: SessionLog | None) -> list[BiteRow]:
         cfg = self.config
         pseed = plate_seed(cfg.seed, self.k, self.plate)
         plate = generate_plate(self.plate, pseed, items_per_food=cfg.items_per_food)
-        on_event = None
+        listener = None
         if log is not None:
             log.start_session(
                 self.id,
@@ -332,22 +373,19 @@ class _Session:
                 config={"profile": self.profile.to_dict(), **cfg.to_dict()},
             )
 
-            def on_event(b: int, e: Event) -> None:
+            def listener(b: int, e: Event) -> None:
                 log.event(self.id, b + 1, e)
 
         selector, algorithm = build_method(self.method)
         bites = play_plate(
             pipeline,
             plate,
-            self.human_for,
+            SimulatedBites(self.profile, self.rng_for, self.id, listener),
             selector,
             algorithm,
             bites=cfg.bites_per_plate,
             attempts=cfg.attempts_per_bite,
             cost_scale=self.profile.workload_scale,
-            rng_for=self.rng_for,
-            session=self.id,
-            on_event=on_event,
             evidence=cfg.evidence and self.method != "never",
         )
         rows = []

@@ -10,14 +10,15 @@ own ratings where you have them.
 
 from __future__ import annotations
 
+from modularhil.feeding.modules import FeedingModule
 from modularhil.workload.base import QueryType
 from modularhil.workload.table import TableWorkload
 
 BITE_ACQUISITION_TYPES = {
-    "food_type": QueryType("easy", "MCQ"),  # M1: "a food item that is on the plate?"
-    "bounding_box": QueryType("easy", "BB"),  # M2: two corners on the plate image
-    "skill": QueryType("easy", "MCQ"),  # M3: "what skill should I use?"
-    "skill_parameters": QueryType("hard", "BB"),  # M4: two points on the crop
+    FeedingModule.FOOD_TYPE: QueryType("easy", "MCQ"),  # M1: "a food item that is on the plate?"
+    FeedingModule.BOUNDING_BOX: QueryType("easy", "BB"),  # M2: two corners on the plate image
+    FeedingModule.SKILL: QueryType("easy", "MCQ"),  # M3: "what skill should I use?"
+    FeedingModule.SKILL_PARAMETERS: QueryType("hard", "BB"),  # M4: two points on the crop
 }
 
 

@@ -1,45 +1,54 @@
-"""How a person answers the robot: the four questions as data, and the interfaces
-that show them (tablet web app, voice, terminal). Applications of the core: the
-session runner hands each :class:`~modularhil.recovery.Query` to an
-:class:`Interface` through :class:`InterfaceHuman`."""
+"""How a person answers the robot, for any application: the question protocol, the
+interfaces that show questions (tablet web app, voice, terminal), the session log
+and resuming a logged session. The session runner hands each
+:class:`~modularhil.recovery.Query` to an :class:`Interface` through
+:class:`InterfaceHuman`, which asks it with the application's questions."""
 
-from modularhil.feeding.session import (
-    ResumeError,
-    SessionResult,
-    SessionSpec,
-    load_spec,
-    run_session,
-)
 from modularhil.interfaces.base import (
     STATUSES,
+    TIMEOUT_ACTIONS,
     Interface,
     InterfaceHuman,
+    QuestionMaker,
+    TimeoutAction,
     TimeoutPolicy,
+    timeout_action,
 )
 from modularhil.interfaces.questionnaire import QUESTIONS, parse_questionnaire
 from modularhil.interfaces.questions import (
+    KINDS,
     AnswerError,
+    Kind,
     Question,
-    make_question,
-    normalise_food,
+    Vocabulary,
+    normalise_name,
 )
+from modularhil.interfaces.resume import Replay, ReplayingHuman, ResumeError
+from modularhil.interfaces.sessionlog import SCHEMA_VERSION, SchemaVersionError, SessionLog
 from modularhil.interfaces.terminal import TerminalInterface
 
 __all__ = [
+    "KINDS",
     "QUESTIONS",
+    "SCHEMA_VERSION",
     "STATUSES",
+    "TIMEOUT_ACTIONS",
     "AnswerError",
     "Interface",
     "InterfaceHuman",
+    "Kind",
     "Question",
+    "QuestionMaker",
+    "Replay",
+    "ReplayingHuman",
     "ResumeError",
-    "SessionResult",
-    "SessionSpec",
+    "SchemaVersionError",
+    "SessionLog",
     "TerminalInterface",
+    "TimeoutAction",
     "TimeoutPolicy",
-    "load_spec",
-    "make_question",
-    "normalise_food",
+    "Vocabulary",
+    "normalise_name",
     "parse_questionnaire",
-    "run_session",
+    "timeout_action",
 ]

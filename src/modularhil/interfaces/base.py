@@ -4,8 +4,10 @@ An :class:`Interface` shows a :class:`~modularhil.interfaces.questions.Question`
 and returns the validated answer (``question.parse(raw)``), shows the robot's
 status, and asks the questionnaire. :class:`InterfaceHuman` is the core's
 :class:`~modularhil.recovery.Human` over any interface: it turns each
-:class:`~modularhil.recovery.Query` into a question on the current plate and applies
-the timeout policy, the same for every interface:
+:class:`~modularhil.recovery.Query` into a question with the application's
+:data:`QuestionMaker` for the current episode (e.g. bite acquisition's questions
+about the plate as it is now) and applies the timeout policy, the same for every
+interface:
 
 - ``act``: after ``seconds`` without an answer the robot acts on its own outputs
   (:class:`~modularhil.recovery.NoAnswer`; the loop executes, nothing is learned);
@@ -17,13 +19,11 @@ Either way the person is told what happens (the status line).
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal, Protocol, runtime_checkable
 
-import numpy as np
-
-from modularhil.interfaces.questions import Question, make_question
+from modularhil.interfaces.questions import Question
 from modularhil.recovery import NoAnswer, Query
 
 Status = Literal["idle", "thinking", "waiting", "executing", "succeeded", "failed", "done"]
@@ -37,6 +37,18 @@ STATUSES: tuple[str, ...] = (
     "done",
 )
 """The robot's states a person sees; ``waiting`` means waiting for you."""
+TimeoutAction = Literal["act", "ask-again"]
+TIMEOUT_ACTIONS: tuple[TimeoutAction, ...] = ("act", "ask-again")
+QuestionMaker = Callable[[Query, str], Question]
+"""(query, question id) -> the question to show for it."""
+
+
+def timeout_action(name: str) -> TimeoutAction:
+    """``name`` as a :data:`TimeoutAction`, or :class:`ValueError`."""
+    for action in TIMEOUT_ACTIONS:
+        if name == action:
+            return action
+    raise ValueError(f"timeout action must be 'act' or 'ask-again', got {name!r}")
 
 
 @runtime_checkable
@@ -65,25 +77,31 @@ class TimeoutPolicy:
 
     seconds: float | None = None
     """None: wait as long as it takes."""
-    action: Literal["act", "ask-again"] = "act"
+    action: TimeoutAction = "act"
     retry_after_s: float = 30.0
 
     def __post_init__(self) -> None:
         if self.seconds is not None and not self.seconds > 0:
             raise ValueError(f"timeout must be > 0 seconds, got {self.seconds}")
-        if self.action not in ("act", "ask-again"):
-            raise ValueError(f"timeout action must be 'act' or 'ask-again', got {self.action!r}")
+        timeout_action(self.action)
         if not self.retry_after_s >= 0:
             raise ValueError(f"retry_after_s must be >= 0, got {self.retry_after_s}")
 
+    @classmethod
+    def of(cls, seconds: float | None, action: str, retry_after_s: float = 30.0) -> TimeoutPolicy:
+        """The policy from plain values (a command line's, a stored spec's); a bad
+        action is a :class:`ValueError`."""
+        return cls(seconds, timeout_action(action), retry_after_s)
+
 
 class InterfaceHuman:
-    """The core's ``Human`` over an :class:`Interface`, for one plate at a time.
+    """The core's ``Human`` over an :class:`Interface`, for one episode at a time.
 
-    Set :attr:`image` and :attr:`foods` when the plate changes (each bite);
-    :attr:`bite` and the question count make question ids (``b2-q3``: bite 2's
-    third question), the same on a resumed run. ``on_answer(question, answer)`` is
-    called the moment a valid answer arrives (the session log keeps it).
+    Call :meth:`new_episode` at the start of each episode with what makes its
+    questions; :attr:`episode` and the question count make question ids (``b2-q3``:
+    episode 2's third question; ``b`` for bite, the bite-acquisition study's episodes), the
+    same on a resumed run. ``on_answer(question, answer)`` is called the moment a
+    valid answer arrives (the session log keeps it).
     """
 
     def __init__(
@@ -98,27 +116,27 @@ class InterfaceHuman:
         self.on_answer = on_answer
         self.policy = policy or TimeoutPolicy()
         self.sleep = sleep
-        self.image: np.ndarray | None = None
-        self.foods: Sequence[str] = ()
-        self.bite = 0
+        self.questions: QuestionMaker | None = None
+        self.episode = 0
         self.asked = 0
 
-    def new_bite(self, bite: int, image: np.ndarray, foods: Sequence[str]) -> None:
-        self.bite, self.image, self.foods, self.asked = bite, image, tuple(foods), 0
+    def new_episode(self, episode: int, questions: QuestionMaker) -> None:
+        """Episode ``episode`` (counted from 1) starts; ``questions`` makes its questions."""
+        self.episode, self.questions, self.asked = episode, questions, 0
 
     @property
     def next_id(self) -> str:
-        """The id the next question of this bite gets."""
-        return f"b{self.bite}-q{self.asked + 1}"
+        """The id the next question of this episode gets."""
+        return f"b{self.episode}-q{self.asked + 1}"
 
     def skip(self) -> None:
         """Count a question answered elsewhere (from a log), so later ids stay put."""
         self.asked += 1
 
     def question(self, query: Query) -> Question:
-        if self.image is None:
-            raise RuntimeError("InterfaceHuman: call new_bite() before the first query")
-        return make_question(query, self.image, self.foods, self.next_id)
+        if self.questions is None:
+            raise RuntimeError("InterfaceHuman: call new_episode() before the first query")
+        return self.questions(query, self.next_id)
 
     def answer(self, query: Query) -> Any:
         q = self.question(query)

@@ -1,68 +1,53 @@
-"""The four bite-acquisition questions, as data every interface shows the same way.
+"""The question protocol: what a person is asked about one module, as data every
+interface shows the same way.
 
-A :class:`Question` is what a person is asked about one module (paper, appendix
-"Query questions and feedback in user study"): its kind, the paper's wording, the
-candidates (foods or skills), the image to point at, and the robot's own guess.
+A :class:`Question` is one question about one module: its kind, its wording, the
+candidates to choose from, the image to point at, and the robot's own guess.
 Every interface (tablet, voice, terminal) renders a question and hands back a *raw*
 answer; :meth:`Question.parse` validates it at the boundary and turns it into the
-module's corrected output in the pipeline's format (the same shape the simulated
-participant gives), or raises :class:`AnswerError` with a message a person can act
-on. Nothing is changed by a rejected answer.
+module's corrected output, or raises :class:`AnswerError` with a message a person
+can act on. Nothing is changed by a rejected answer.
 
-The wording (prompt, instructions, messages) is the same for every interface, so it
-says what to give, not how (no "tap", no "type"): each interface adds its own line
-on how to answer (the tablet "Tap the first corner", the terminal "Type x1 y1 x2 y2").
+The application makes the questions (bite acquisition makes its four, one per
+module of its pipeline, from the plate in front of the person): it gives the
+wording, the candidates, the :class:`Vocabulary` free text is matched against, and
+:attr:`Question.build`, which turns a validated answer into the module's output in
+the application's format. This module knows only the four kinds of question an
+interface can show:
 
-=========  =====================  =================================================
-kind       module                 raw answer
-=========  =====================  =================================================
-``food``   ``food_type``          ``{"food": name}`` (a candidate, or free text that
-                                  names a known food; case and spaces are forgiven;
-                                  on the plate, when the plate's foods are known)
-``box``    ``bounding_box``       ``{"box": [x1, y1, x2, y2]}``: two opposite
-                                  corners in plate-image pixels, any order;
-                                  optionally ``"food"`` (a candidate) when the
-                                  robot's food is not on the plate
-``skill``  ``skill``              ``{"skill": name}`` (one of the skills)
-``points`` ``skill_parameters``   ``{"points": [x1, y1, x2, y2]}``: two points in
-                                  the *crop's* pixels (the crop is what is shown)
-=========  =====================  =================================================
+=========  ======================================================================
+kind       raw answer
+=========  ======================================================================
+``food``   ``{"food": name}``: the thing to act on, a candidate or free text that
+           names one of the vocabulary's (case, spaces and plurals are forgiven);
+           one of :attr:`Question.on_plate` when those are given
+``box``    ``{"box": [x1, y1, x2, y2]}``: two opposite corners in the picture's
+           pixels, any order; optionally ``"food"`` (a candidate) when the box is
+           around another thing than the robot's
+``skill``  ``{"skill": name}``: one of the vocabulary's ways of acting
+``points`` ``{"points": [x1, y1, x2, y2]}``: two points in the *shown* picture's
+           pixels (which may be a crop: :attr:`Question.offset` places it)
+=========  ======================================================================
+
+:meth:`Question.parse` validates those and hands :attr:`Question.build` the
+*validated answer*: ``{"food": name}``; ``{"food": name, "box": [x1, y1, x2, y2]}``
+(sorted corners); ``{"skill": name}``; ``{"points": [x1, y1, x2, y2]}`` in the
+coordinates of the picture the offset refers to (the crop's offset added).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
 
-from modularhil.feeding.foods import FOODS, SKILLS
-from modularhil.feeding.pipeline import crop, crop_box
-from modularhil.recovery import Query
-
 Kind = Literal["food", "box", "skill", "points"]
-KIND_OF_MODULE: dict[str, Kind] = {
-    "food_type": "food",
-    "bounding_box": "box",
-    "skill": "skill",
-    "skill_parameters": "points",
-}
-PROMPTS: dict[Kind, str] = {
-    "food": "Could you tell me a food item that is on the plate?",
-    "box": "Could you mark two opposite corners of a box around the {food}?",
-    "skill": "For the food item on the plate, what skill should I use?",
-    "points": "Could you mark two points on the {food} to show me how to pick it up?",
-}
-"""The paper's wording (questions 1 and 3 verbatim; 2 and 4 as prompts that fit any
-interface: the tablet taps, the terminal types coordinates)."""
-BOX_INSTRUCTIONS = "Any two opposite corners of the box, in either order."
-POINT_INSTRUCTIONS: dict[str, str] = {
-    "skewer": "Skewering: two points that define the longer edge of the food item.",
-    "scoop": "Scooping: the start and then the end of the scoop.",
-    "twirl": "Twirling: two points around where the fork should twirl the food item.",
-}
+KINDS: tuple[Kind, ...] = ("food", "box", "skill", "points")
+ChoiceKind = Literal["food", "skill"]
+"""The kinds answered by naming something (the others by pointing)."""
 MIN_BOX_SIDE_PX = 3.0
 MAX_TEXT = 64
 
@@ -71,16 +56,47 @@ class AnswerError(ValueError):
     """A raw answer that cannot be used (the message says why, for the person)."""
 
 
-def normalise_food(text: str) -> str | None:
-    """The known food a person's free text names ("Cherry  Tomatoes" -> "cherry
-    tomato"), or None."""
+def normalise_name(text: str, names: Sequence[str]) -> str | None:
+    """The one of ``names`` a person's free text names, or None: case, spaces,
+    hyphens and underscores are forgiven, and so is a plural or singular ending
+    ("Cherry  Tomatoes" -> "cherry tomato", "green bean" -> "green beans")."""
     words = " ".join(str(text).lower().replace("-", " ").replace("_", " ").split())
     if not words:
         return None
-    for name in FOODS:
+    for name in names:
         if words in (name, name + "s", name + "es") or (name.endswith("s") and words == name[:-1]):
             return name
     return None
+
+
+@dataclass(frozen=True)
+class Vocabulary:
+    """Every name a person may give, by kind: the things to act on (``food``) and the
+    ways of acting (``skill``), with ARPABET pronunciations the speech recogniser's
+    dictionary lacks. A question's choices are some of them; free text is matched
+    against them; the voice interface listens for them. The application gives it
+    (bite acquisition: its foods and skills)."""
+
+    foods: tuple[str, ...] = ()
+    skills: tuple[str, ...] = ()
+    pronunciations: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
+    """word -> extra ARPABET pronunciations (added to the recogniser's dictionary)."""
+
+    def names(self, kind: ChoiceKind) -> tuple[str, ...]:
+        """Every name a question of ``kind`` may be answered with."""
+        return self.foods if kind == "food" else self.skills
+
+    def normalise(self, kind: ChoiceKind, text: str) -> str | None:
+        """The name of ``kind`` that ``text`` names (:func:`normalise_name`), or None."""
+        return normalise_name(text, self.names(kind))
+
+
+AnswerBuilder = Callable[["Question", dict[str, Any]], dict[str, Any]]
+"""(question, validated answer) -> the module's corrected output."""
+
+
+def _as_validated(question: Question, answer: dict[str, Any]) -> dict[str, Any]:
+    return answer
 
 
 @dataclass(frozen=True)
@@ -92,21 +108,26 @@ class Question:
     module: str
     prompt: str
     choices: tuple[str, ...]
-    """Candidate foods (food, box) or skills (skill); empty for points."""
+    """Candidates: things to act on (food, box) or ways of acting (skill); empty for
+    points."""
     food: str | None
-    """The food the robot is after (its current label), for the prompt and the box."""
+    """The thing the robot is after (its current label), for the prompt and the box."""
     guess: Any
     """The robot's own output for this module (shown as "I think ...")."""
     image: np.ndarray | None = field(repr=False, compare=False, default=None)
-    """What to point at: the plate (box; also shown for food) or the crop (points)."""
+    """What to point at: the whole picture (box; also shown for food) or a crop."""
     offset: tuple[int, int] = (0, 0)
-    """Where the shown image's (0, 0) lies in the plate image (the crop's corner)."""
+    """Where the shown image's (0, 0) lies in the picture the answer refers to."""
     instructions: str = ""
     context: Mapping[str, Any] = field(default_factory=dict, repr=False, compare=False)
     """The module's inputs' output (the parent's dict) the answer is built on."""
     on_plate: tuple[str, ...] = ()
-    """The foods on the plate, when known (the menu): a food answer must name one of
-    them. Empty: not known (any known food is accepted)."""
+    """The things that are there, when known (the menu): a food answer must name one
+    of them. Empty: not known (any name of the vocabulary is accepted)."""
+    vocabulary: Vocabulary = field(default_factory=Vocabulary, repr=False, compare=False)
+    """What free text is matched against (and the names listed when nothing matches)."""
+    build: AnswerBuilder = field(default=_as_validated, repr=False, compare=False)
+    """Turns the validated answer into the module's output (default: as it is)."""
 
     @property
     def guess_text(self) -> str | None:
@@ -134,18 +155,25 @@ class Question:
             "image_size": list(self.size) if self.size else None,
         }
 
+    def name_of(self, kind: ChoiceKind, text: str) -> str | None:
+        """The name ``text`` stands for: a choice as it is, else the vocabulary's name
+        (or the choice) it names, forgiving case, spaces and plurals; else None."""
+        if text in self.choices:
+            return text
+        return self.vocabulary.normalise(kind, text) or normalise_name(text, self.choices)
+
     # -- validation ----------------------------------------------------------------
     def parse(self, raw: Mapping[str, Any]) -> dict[str, Any]:
         """The module's corrected output from a raw answer, or :class:`AnswerError`."""
         if not isinstance(raw, Mapping):
             raise AnswerError("an answer must be an object")
-        parse = {
+        validate = {
             "food": self._parse_food,
             "box": self._parse_box,
             "skill": self._parse_skill,
             "points": self._parse_points,
         }[self.kind]
-        return parse(raw)
+        return self.build(self, validate(raw))
 
     def _parse_food(self, raw: Mapping[str, Any]) -> dict[str, Any]:
         text = raw.get("food")
@@ -153,15 +181,15 @@ class Question:
             raise AnswerError("name a food item that is on the plate")
         if len(text) > MAX_TEXT:
             raise AnswerError(f"a food name has at most {MAX_TEXT} characters")
-        food = text if text in self.choices else normalise_food(text)
+        food = self.name_of("food", text)
         if food is None:
-            known = ", ".join(self.choices) or ", ".join(FOODS)
+            known = ", ".join(self.choices) or ", ".join(self.vocabulary.foods)
             raise AnswerError(f"I don't know the food {text.strip()!r}; try one of: {known}")
         if self.on_plate and food not in self.on_plate:
             raise AnswerError(
                 f"{food!r} is not on the plate; name a food that is: {', '.join(self.on_plate)}"
             )
-        return {"food": food, "ranked": [[food, 100.0]]}
+        return {"food": food}
 
     def _parse_box(self, raw: Mapping[str, Any]) -> dict[str, Any]:
         x1, y1, x2, y2 = self._coordinates(raw.get("box"), "box")
@@ -170,23 +198,21 @@ class Question:
         food = raw.get("food", self.food)
         if food != self.food and food not in self.choices:
             raise AnswerError(f"{food!r} is not one of the foods: {', '.join(self.choices)}")
-        box = [min(x1, x2), min(y1, y2), max(x1, x2), max(y1, y2)]
-        return {"food": food, "box": box, "score": 1.0}
+        return {"food": food, "box": [min(x1, x2), min(y1, y2), max(x1, x2), max(y1, y2)]}
 
     def _parse_skill(self, raw: Mapping[str, Any]) -> dict[str, Any]:
         skill = raw.get("skill")
-        if not isinstance(skill, str) or skill.strip().lower() not in SKILLS:
-            raise AnswerError(f"choose a skill: {', '.join(SKILLS)}")
-        return {**dict(self.context), "skill": skill.strip().lower(), "ranked": []}
+        skills = self.choices or self.vocabulary.skills
+        if not isinstance(skill, str) or skill.strip().lower() not in skills:
+            raise AnswerError(f"choose a skill: {', '.join(skills)}")
+        return {"skill": skill.strip().lower()}
 
     def _parse_points(self, raw: Mapping[str, Any]) -> dict[str, Any]:
         x1, y1, x2, y2 = self._coordinates(raw.get("points"), "points")
         if math.hypot(x2 - x1, y2 - y1) < 1.0:
             raise AnswerError("mark two different points")
         ox, oy = self.offset
-        parent = {k: v for k, v in self.context.items() if k not in ("ranked", "retrieved")}
-        params = [x1 + ox, y1 + oy, x2 + ox, y2 + oy]
-        return {**parent, "params": params, "variance": 0.0}
+        return {"points": [x1 + ox, y1 + oy, x2 + ox, y2 + oy]}
 
     def _coordinates(self, value: Any, what: str) -> tuple[float, float, float, float]:
         if (
@@ -213,66 +239,3 @@ def _guess_text(kind: Kind, guess: Any) -> str | None:
     key = {"food": "food", "box": "food", "skill": "skill", "points": "skill"}[kind]
     value = guess.get(key)
     return None if value is None else str(value)
-
-
-def make_question(
-    query: Query, plate_image: np.ndarray, plate_foods: Sequence[str], qid: str
-) -> Question:
-    """The question for ``query`` on this plate. ``plate_foods``: the foods the person
-    may name (the plate's menu, as the study staff know it): the food question's
-    choices (the robot's top-5 when the menu is not known). Free text may name any
-    known food that is on the plate (any known food when the menu is not known)."""
-    kind = KIND_OF_MODULE.get(query.module)
-    if kind is None:
-        raise ValueError(f"no question for module {query.module!r}")
-    output = query.output if isinstance(query.output, Mapping) else {}
-    if kind == "food":
-        ranked = [r[0] for r in output.get("ranked", []) if r and r[0] in FOODS]
-        choices = tuple(plate_foods) or tuple(ranked)  # the menu if known, else the guesses
-        return Question(
-            qid,
-            kind,
-            query.module,
-            PROMPTS[kind],
-            choices,
-            output.get("food"),
-            output,
-            image=plate_image,
-            on_plate=tuple(plate_foods),
-        )
-    parent_name = {"box": "food_type", "skill": "bounding_box", "points": "skill"}[kind]
-    parent = dict(query.inputs.get(parent_name) or {})
-    food = parent.get("food")
-    if kind == "box":
-        choices = tuple(dict.fromkeys([*plate_foods] + ([food] if food in FOODS else [])))
-        return Question(
-            qid,
-            kind,
-            query.module,
-            PROMPTS[kind].format(food=food or "food item"),
-            choices,
-            food,
-            output,
-            image=plate_image,
-            context=parent,
-            instructions=BOX_INSTRUCTIONS,
-        )
-    # skill and points show the crop of the current box (the whole plate without one)
-    box = parent.get("box")
-    shown = crop(plate_image, box) if box is not None else plate_image
-    x0, y0 = crop_box(box, plate_image.shape)[:2] if box is not None else (0, 0)
-    skill = parent.get("skill") or "skewer"
-    points = kind == "points"
-    return Question(
-        qid,
-        kind,
-        query.module,
-        PROMPTS[kind].format(food=food or "food item"),
-        () if points else tuple(SKILLS),
-        food,
-        output,
-        image=shown,
-        offset=(int(x0), int(y0)),
-        instructions=POINT_INSTRUCTIONS.get(skill, POINT_INSTRUCTIONS["skewer"]) if points else "",
-        context=parent,
-    )

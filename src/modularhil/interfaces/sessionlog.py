@@ -1,12 +1,19 @@
-"""The session log: every event of a feeding session in one SQLite file (WAL).
+"""The session log: every event of a study session in one SQLite file (WAL).
 
-One schema serves real sessions and the simulated study alike, so the same analysis
-reads both. A *session* is one participant eating one plate with one method; its
-*events* are the recovery loop's events (each forward pass with confidences, query,
-answer, execution, outcome), written and committed as they happen (a live session
-also keeps each answer in *received_answers* the moment it arrives); *bites* hold the
-per-bite outcome; *questionnaires* the four Likert answers after each method block
-(NULL in the simulated study, which has no subjective scores).
+One schema serves real sessions and simulated studies alike, so the same analysis
+reads both. A *session* is one participant doing one task (in the bite-acquisition
+study: eating one plate) with one method; its *events* are the recovery loop's
+events (each forward pass with confidences, query, answer, execution, outcome),
+written and committed as they happen, by episode (the ``bite`` column: episodes are
+bites in that study; a live session also keeps each answer in *received_answers*
+the moment it arrives); *bites* hold each episode's outcome; *questionnaires* the
+four Likert answers after each method block (NULL in a simulated study, which has no
+subjective scores).
+
+The ``meta`` table holds the ``schema_version`` the file was written with
+(:data:`SCHEMA_VERSION`). A file written by a newer version of the code (a higher
+schema version) is refused with :class:`SchemaVersionError` before anything is read
+or written; an older one is read as it is.
 """
 
 from __future__ import annotations
@@ -21,6 +28,7 @@ from typing import Any
 from modularhil.events import Event
 
 SCHEMA_VERSION = 1
+"""The session-log format this code writes, and the newest it reads."""
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS sessions (
@@ -81,6 +89,41 @@ CREATE TABLE IF NOT EXISTS questionnaires (
 LIKERT = ("mental_physical_demand", "effort", "subjective_success", "satisfaction")
 
 
+class SchemaVersionError(ValueError):
+    """A session database this code cannot read: written by a newer version."""
+
+
+def schema_version(db: sqlite3.Connection) -> int | None:
+    """The ``schema_version`` a session database was written with (None: none
+    recorded, e.g. a new file); :class:`SchemaVersionError` when it is not a number."""
+    has_meta = db.execute(
+        "SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'meta'"
+    ).fetchone()
+    if has_meta is None:
+        return None
+    row = db.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
+    if row is None:
+        return None
+    try:
+        return int(row[0])
+    except (TypeError, ValueError):
+        raise SchemaVersionError(
+            f"unreadable session-log schema version {row[0]!r} (this code reads versions "
+            f"up to {SCHEMA_VERSION})"
+        ) from None
+
+
+def check_schema_version(db: sqlite3.Connection, path: str | Path) -> None:
+    """:class:`SchemaVersionError` unless this code reads ``db`` (module docstring)."""
+    found = schema_version(db)
+    if found is not None and found > SCHEMA_VERSION:
+        raise SchemaVersionError(
+            f"{path} is a session log of schema version {found}, written by a newer "
+            f"version of modularhil; this one reads versions up to {SCHEMA_VERSION}: "
+            "upgrade modularhil to open it"
+        )
+
+
 class SessionLog:
     """Append-only writer/reader of the session database; each write is committed."""
 
@@ -88,6 +131,11 @@ class SessionLog:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.db = sqlite3.connect(self.path, timeout=timeout_s, isolation_level=None)
+        try:
+            check_schema_version(self.db, self.path)  # before anything is written
+        except BaseException:
+            self.db.close()
+            raise
         self.db.execute("PRAGMA journal_mode=WAL")
         self.db.execute("PRAGMA synchronous=NORMAL")
         self.db.executescript(SCHEMA)
@@ -179,7 +227,8 @@ class SessionLog:
         return None if row is None else (str(row[0]), json.loads(row[1]))
 
     def bite_outcome(self, session: str, outcome: Mapping[str, Any]) -> None:
-        """:meth:`bite` from one of :func:`~modularhil.feeding.study.play_plate`'s rows."""
+        """:meth:`bite` from an episode's outcome row (``bite``, ``success``,
+        ``queries``, ``executions``, ``query_cost``, ``reason``)."""
         self.bite(
             session,
             int(outcome["bite"]),

@@ -21,7 +21,7 @@ from typing import IO, Any
 from modularhil.images import write_png
 from modularhil.interfaces.base import Status
 from modularhil.interfaces.questionnaire import ANCHORS, QUESTIONS
-from modularhil.interfaces.questions import AnswerError, Question, normalise_food
+from modularhil.interfaces.questions import AnswerError, Question
 
 
 class TerminalInterface:
@@ -119,7 +119,7 @@ class TerminalInterface:
             raise AnswerError("type four numbers: x1 y1 x2 y2")
         if not rest:
             return {question.kind: values}
-        food = rest if rest in question.choices else normalise_food(rest)
+        food = question.name_of("food", rest)
         if food is None:
             raise AnswerError(
                 f"I don't know the food {rest!r}; after the numbers, type one of: "

@@ -31,6 +31,12 @@ Three replaceable parts:
 - :class:`Recogniser`: pocketsphinx with the English model shipped in its wheel,
   one JSGF grammar per question (and one with its competitors).
 
+What may be said is given by whoever builds the interface: a
+:class:`~modularhil.interfaces.questions.Vocabulary` (the things to name and the
+ways of acting, with pronunciations the dictionary lacks; bite acquisition gives its
+foods and skills). Everything in it, the commands and
+the numbers compete with each question's phrases.
+
 Needs ``pip install 'modularhil[voice]'`` and ``apt-get install espeak-ng sox``.
 """
 
@@ -49,10 +55,15 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from modularhil.feeding.foods import FOODS, SKILLS
 from modularhil.interfaces.base import Interface, Status
 from modularhil.interfaces.questionnaire import ANCHORS, QUESTIONS, parse_questionnaire
-from modularhil.interfaces.questions import AnswerError, Question, normalise_food
+from modularhil.interfaces.questions import (
+    AnswerError,
+    ChoiceKind,
+    Question,
+    Vocabulary,
+    normalise_name,
+)
 
 INSTALL_HINT = (
     "install the voice extra: pip install 'modularhil[voice]' and apt-get install espeak-ng sox"
@@ -64,14 +75,6 @@ YES, NO, REPEAT = "yes", "no", "repeat"
 COMMANDS: dict[str, str] = {"yes": YES, "no": NO, "repeat": REPEAT, "say again": REPEAT}
 """Spoken command -> meaning, understood for the food and skill questions."""
 NUMBERS: dict[str, int] = {"one": 1, "two": 2, "three": 3, "four": 4, "five": 5}
-PRONUNCIATIONS: dict[str, tuple[str, ...]] = {
-    "banana": ("B AH N AA N AH",),
-    "cantaloupe": ("K AE N T AH L UW P",),
-}
-"""ARPABET pronunciations added to the model's dictionary. Every word of FOODS and
-SKILLS is in the shipped cmudict; these are the British variants it lacks (without
-them a British speaker's "banana" and "cantaloupe" are not recognised). A new food
-whose word the dictionary lacks needs its pronunciation here."""
 
 SORRY = "Sorry, I did not catch that."
 YES_OR_NO = "Please say yes or no."
@@ -384,18 +387,21 @@ class Recogniser:
     """pocketsphinx, one grammar per set of phrases (built once, then reused), with
     rejection of speech that is not one of the phrases (:meth:`hear`).
 
-    ``vocabulary``: the competitors. Every phrase of it that a question does not
-    allow (and that does not sound like one it allows) competes with that question's
-    phrases; by default everything the voice interface ever listens for (every food
-    with its plural, the skills, the commands, the numbers) and each of their words.
+    ``words``: what may be said (:class:`~modularhil.interfaces.questions.Vocabulary`);
+    its pronunciations are added to the dictionary. ``vocabulary``: the competitors.
+    Every phrase of it that a question does not allow (and that does not sound like
+    one it allows) competes with that question's phrases; by default everything the
+    voice interface ever listens for (:func:`default_vocabulary`: every name of
+    ``words`` with its plural, the commands, the numbers) and each of their words.
     """
 
     def __init__(
         self,
         model_dir: str | Path | None = None,
-        pronunciations: Mapping[str, Sequence[str]] = PRONUNCIATIONS,
+        words: Vocabulary | None = None,
         vocabulary: Iterable[str] | None = None,
     ) -> None:
+        self.words = words if words is not None else Vocabulary()
         try:
             import pocketsphinx
         except ImportError as e:
@@ -407,13 +413,17 @@ class Recogniser:
             lm=None,
             loglevel="FATAL",  # a rejected result is logged as an ERROR; we handle it
         )
-        for word, variants in pronunciations.items():
+        for word, variants in self.words.pronunciations.items():
             for phones in variants:
                 self.add_pronunciation(word, phones)
-        words = list(vocabulary) if vocabulary is not None else default_vocabulary(self.pronounce)
+        listened = (
+            list(vocabulary)
+            if vocabulary is not None
+            else default_vocabulary(self.words, self.pronounce)
+        )
         self.vocabulary: list[str] = [
             p
-            for p in dict.fromkeys(" ".join(w.lower().split()) for w in words)
+            for p in dict.fromkeys(" ".join(w.lower().split()) for w in listened)
             if p and not self.missing([p])
         ]
         self._searches: dict[str, tuple[str, str | None]] = {}
@@ -461,7 +471,7 @@ class Recogniser:
         if missing:
             raise ValueError(
                 f"no pronunciation for {', '.join(map(repr, missing))}: "
-                "add it to modularhil.interfaces.voice.PRONUNCIATIONS"
+                "add it to the vocabulary's pronunciations (Vocabulary.pronunciations)"
             )
         return text
 
@@ -551,26 +561,30 @@ class Recogniser:
         return " ".join(hyp.hypstr.split()), float((speech & inside).sum()) / max(1, spoken)
 
 
-def default_vocabulary(pronounce: Callable[[str], str | None]) -> list[str]:
-    """Everything the voice interface listens for, anywhere: every food's spoken
-    forms, the skills, the commands and the numbers, then each of their words
-    ("green", "beans", "cherry", "say", ...)."""
-    phrases = [f for food in FOODS for f in spoken_forms(food, pronounce)]
-    phrases += [*SKILLS, *COMMANDS, *NUMBERS]
+def default_vocabulary(words: Vocabulary, pronounce: Callable[[str], str | None]) -> list[str]:
+    """Everything the voice interface listens for, anywhere: the spoken forms of every
+    thing ``words`` names, its ways of acting, the commands and the numbers, then
+    each of their words ("green", "beans", "cherry", "say", ...)."""
+    phrases = [f for food in words.foods for f in spoken_forms(food, pronounce, words.foods)]
+    phrases += [*words.skills, *COMMANDS, *NUMBERS]
     return list(dict.fromkeys([*phrases, *(w for p in phrases for w in p.split())]))
 
 
-def spoken_forms(food: str, pronounce: Callable[[str], str | None]) -> list[str]:
-    """What a person may say for ``food``: its name, and the plural or singular that
-    :func:`normalise_food` maps back to it ("grapes", "green bean") when
-    ``pronounce`` knows it and it sounds different (cmudict also has "tomatos")."""
-    forms = [food, food + "es", food + "s"] + ([food[:-1]] if food.endswith("s") else [])
+def spoken_forms(
+    name: str, pronounce: Callable[[str], str | None], names: Sequence[str] = ()
+) -> list[str]:
+    """What a person may say for ``name`` (one of ``names``): the name, and the plural
+    or singular that :func:`~modularhil.interfaces.questions.normalise_name` maps back
+    to it among ``names`` ("grapes", "green bean") when ``pronounce`` knows it and it
+    sounds different (cmudict also has "tomatos")."""
+    among = list(names) if name in names else [*names, name]
+    forms = [name, name + "es", name + "s"] + ([name[:-1]] if name.endswith("s") else [])
     out: dict[str, str] = {}
     for form in forms:
         phones = pronounce(form)
-        if phones is not None and phones not in out and normalise_food(form) == food:
+        if phones is not None and phones not in out and normalise_name(form, among) == name:
             out[phones] = form
-    return list(out.values()) or [food]
+    return list(out.values()) or [name]
 
 
 # -- the interface ---------------------------------------------------------------------
@@ -598,6 +612,9 @@ class VoiceInterface:
     :class:`RuntimeError` without one). The timeout covers the whole question,
     repeats, "Sorry" and the confirmation included; for the questionnaire, each item.
     The voice interface owns its fallback: closing one closes both.
+
+    ``vocabulary``: what may be said (the names listed when a question has no
+    choices, and the competitors of every question); by default the recogniser's.
     """
 
     def __init__(
@@ -607,11 +624,15 @@ class VoiceInterface:
         *,
         fallback: Interface | None = None,
         recogniser: Recogniser | None = None,
+        vocabulary: Vocabulary | None = None,
         clock: Callable[[], float] = time.monotonic,
         confirm: bool = True,
     ) -> None:
         self.speaker = speaker if speaker is not None else Speaker()
-        self.recogniser = recogniser if recogniser is not None else Recogniser()
+        if vocabulary is None:
+            vocabulary = recogniser.words if recogniser is not None else Vocabulary()
+        self.vocabulary = vocabulary
+        self.recogniser = recogniser if recogniser is not None else Recogniser(words=vocabulary)
         self.source = source if source is not None else MicrophoneSource()
         self.fallback = fallback
         self.clock = clock
@@ -620,7 +641,7 @@ class VoiceInterface:
         """What was recognised for each utterance, confirmations included (None:
         nothing usable)."""
         self._timed_out = False
-        everything = [*FOODS, *SKILLS, *COMMANDS, *NUMBERS]
+        everything = [*vocabulary.foods, *vocabulary.skills, *COMMANDS, *NUMBERS]
         missing = self.recogniser.missing(everything)
         if missing:
             raise ValueError(f"no pronunciation for {', '.join(map(repr, missing))}")
@@ -667,7 +688,9 @@ class VoiceInterface:
         meanings: dict[str, Any] = {}
         for name in self._names(question):
             forms = (
-                spoken_forms(name, self.recogniser.pronounce) if question.kind == "food" else [name]
+                spoken_forms(name, self.recogniser.pronounce, self.vocabulary.foods)
+                if question.kind == "food"
+                else [name]
             )
             for form in forms:
                 meanings.setdefault(form, name)
@@ -685,13 +708,17 @@ class VoiceInterface:
         guess = self._guess(question)
         return listed + (f", or yes if it is {guess}." if guess else ".")
 
-    @staticmethod
-    def _names(question: Question) -> list[str]:
-        if question.kind not in ("food", "skill"):
+    def _names(self, question: Question) -> list[str]:
+        kind: ChoiceKind
+        if question.kind == "food":
+            kind = "food"
+        elif question.kind == "skill":
+            kind = "skill"
+        else:
             raise ValueError(f"a {question.kind} question is not asked by voice")
         if question.choices:
             return list(question.choices)
-        return list(FOODS) if question.kind == "food" else list(SKILLS)
+        return list(question.vocabulary.names(kind) or self.vocabulary.names(kind))
 
     def _guess(self, question: Question) -> str | None:
         """The robot's guess, when it is one of the choices ("yes" then means it)."""

@@ -29,6 +29,7 @@ from modularhil.feeding.analysis.statistics import (
     subjective,
     summarise,
 )
+from modularhil.interfaces.sessionlog import SchemaVersionError, check_schema_version
 
 SESSION_COLUMNS = ("id", "study", "participant", "method", "plate", "heterogeneity", "status")
 BITE_COLUMNS = ("session", "bite", "success", "queries", "executions")
@@ -69,8 +70,12 @@ def _connect(path: Path) -> sqlite3.Connection:
     try:
         con = sqlite3.connect(path.resolve().as_uri() + "?mode=ro", uri=True)
         tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+        check_schema_version(con, path)
     except sqlite3.DatabaseError as e:
         raise ReportError(f"{path}: not a session database ({e})") from None
+    except SchemaVersionError as e:
+        con.close()
+        raise ReportError(str(e)) from None
     missing = {"sessions", "bites"} - tables
     if missing:
         raise ReportError(
