@@ -34,8 +34,8 @@ sys.path[0] = str(ROOT / "src")
 from modularhil import RecoveryLoop  # noqa: E402
 from modularhil.driver import drive  # noqa: E402
 from modularhil.experiments.grids import DEFAULT_WORLD, cells_for  # noqa: E402
-from modularhil.method import Method  # noqa: E402
 from modularhil.experiments.runner import run_cells  # noqa: E402
+from modularhil.method import Method  # noqa: E402
 from modularhil.sim.engine import LogicEpisode, LogicTrial, horizon_for  # noqa: E402
 from modularhil.sim.generator import sample_trial  # noqa: E402
 from modularhil.sim.logic_world import LogicWorld  # noqa: E402

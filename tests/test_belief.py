@@ -237,7 +237,13 @@ def test_items_hash_and_are_read_only():
 
 
 def test_belief_package_imports_only_the_core():
-    allowed = {"numpy", "modularhil.graph", "modularhil.view", "modularhil.belief"}
+    allowed = {
+        "numpy",
+        "modularhil.graph",
+        "modularhil.view",
+        "modularhil.answers",
+        "modularhil.belief",
+    }
     for path in Path(pkg.__file__).parent.glob("*.py"):
         for node in ast.walk(ast.parse(path.read_text())):
             names = (

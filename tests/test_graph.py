@@ -100,6 +100,62 @@ def test_evaluate_gates_with_faults_and_answers():
     assert g.evaluate_gates({**ok, "x": False})["x"] is False
 
 
+def _hybrid_graphs():
+    from modularhil.sim.generator import STRUCTURES, WorldSetting, sample_trial
+
+    for structure in STRUCTURES:
+        for k in range(6):
+            yield sample_trial(WorldSetting(modules=12, structure=structure), 0, k).graph
+
+
+def test_gate_value_scalar_and_packed_forms_agree_with_evaluate_gates():
+    """One AND/OR rule: its scalar form (one world) and its packed forms (many worlds
+    at once, as Python-int bit sets and as numpy Boolean arrays) give the same outputs."""
+    from modularhil.graph import gate_value
+
+    rng = np.random.default_rng(3)
+    worlds = 64
+    full = (1 << worlds) - 1
+    for g in _hybrid_graphs():
+        n = len(g.order)
+        ok = rng.random((worlds, n)) < 0.7  # correctness, one row per world
+        expected = [list(g.evaluate_gates(row).values()) for row in ok]
+        bits = [0] * n
+        arrays = [np.zeros(worlds, dtype=bool)] * n
+        ok_bits = [sum(1 << p for p in range(worlds) if ok[p, i]) for i in range(n)]
+        true_row = np.ones(worlds, dtype=bool)
+        for i in range(n):
+            args = (bool(g.is_and[i]), g.takes_state(i), g.parent_indices(i))
+            bits[i] = gate_value(*args, bits, full) & ok_bits[i]
+            arrays[i] = gate_value(*args, arrays, true_row) & ok[:, i]
+        for p in range(worlds):
+            assert [bool(bits[i] >> p & 1) for i in range(n)] == expected[p]
+            assert [bool(arrays[i][p]) for i in range(n)] == expected[p]
+        assert true_row.all()  # the packed form never changes its inputs
+        # the graph's own form and the scalar form on one world
+        out = expected[0]
+        for i in range(n):
+            scalar = gate_value(bool(g.is_and[i]), g.takes_state(i), g.parent_indices(i), out)
+            assert scalar is g.gate_value(i, out)
+            assert isinstance(scalar, bool)
+
+
+def test_gate_value_reads_the_state_value():
+    from modularhil.graph import gate_value
+
+    outs = [True, False]
+    assert gate_value(True, True, [0], outs) is True
+    assert gate_value(True, True, [0], outs, state=False) is False
+    assert gate_value(True, False, [0], outs, state=False) is True
+    assert gate_value(False, True, [1], outs) is True
+    assert gate_value(False, True, [1], outs, state=False) is False
+    assert gate_value(False, False, [0, 1], outs) is True
+    assert gate_value(False, False, [1], outs) is False
+    assert gate_value(False, True, [1], [0, 0], state=0b111) == 0b111  # packed: all-true row
+    assert gate_value(False, False, [0, 1], [0b001, 0b100], state=0b111) == 0b101
+    assert gate_value(True, True, [0, 1], [0b011, 0b110], state=0b111) == 0b010
+
+
 def test_round_trip_to_dict():
     g = ModuleGraph((m("a", [STATE], c=0.4, q=0.1), m("b", ["a"], "OR", expert_confidence=0.8)))
     from modularhil import graph_from_dict

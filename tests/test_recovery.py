@@ -25,6 +25,7 @@ from modularhil import (
     make_algorithm,
     make_selector,
 )
+from modularhil.driver import EndReason
 from modularhil.events import EpisodeEnd, EpisodeStart
 from modularhil.sim.logic_world import LogicWorld
 
@@ -127,7 +128,7 @@ def test_horizon_stops_the_episode():
     )
     assert len(rec.executions) == 3 and not rec.success
     end = rec.events[-1]
-    assert isinstance(end, EpisodeEnd) and end.reason == "horizon" and end.t == 3
+    assert isinstance(end, EpisodeEnd) and end.reason is EndReason.HORIZON and end.t == 3
 
 
 def test_max_executions():
@@ -138,7 +139,7 @@ def test_max_executions():
         algorithm="execute-first",
         max_executions=3,
     )
-    assert len(rec.executions) == 3 and rec.events[-1].reason == "max_executions"
+    assert len(rec.executions) == 3 and rec.events[-1].reason is EndReason.MAX_EXECUTIONS
 
 
 def test_answer_invalidates_descendants_and_they_can_be_asked_again():
@@ -178,6 +179,42 @@ def test_answer_invalidates_descendants_and_they_can_be_asked_again():
     assert qs[0].answer is False  # m3's inputs were wrong (m2 faulty): correct-for-inputs is False
     assert qs[1].invalidated == ["m3"]
     assert qs[2].answer is True and rec.success
+
+
+def test_one_invalidation_rule_for_the_cache_and_the_synthetic_engine():
+    from modularhil.answers import AnswerCache, record_answer
+    from modularhil.sim.engine import LogicEpisode
+    from modularhil.sim.generator import WorldSetting, sample_trial
+
+    # state -> a -> b -> d, a -> c -> d: answering a drops b, c and d, not a itself
+    g = ModuleGraph(
+        (
+            Module("a", (STATE,)),
+            Module("b", ("a",)),
+            Module("c", ("a",)),
+            Module("d", ("b", "c")),
+        )
+    )
+    mask = np.array([False, True, False, True])
+    assert record_answer(0, g.descendant_indices(0), mask) == [1, 3]
+    assert mask.tolist() == [True, False, False, False]
+    cache = AnswerCache(g)
+    assert cache.record("d", 1, 0) == [] and cache.record("b", 2, 1) == ["d"]
+    assert cache.record("c", 3, 2) == [] and cache.record("d", 4, 3) == []
+    assert cache.record("b", 5, 4) == ["d"]  # asking b again keeps b and c, drops d
+    assert cache.values() == {"b": 5, "c": 3}
+    assert cache.record("a", 6, 5) == ["b", "c"]  # in topological order
+    assert cache.values() == {"a": 6} and cache.asked.tolist() == [True, False, False, False]
+    # the synthetic episode: the dropped modules return to their outputs and priors
+    trial = sample_trial(WorldSetting(modules=8, c_high=0.8, c_low=0.3, expert=0.7), 0, 2)
+    ep = LogicEpisode(trial)
+    n = len(ep.names)
+    for m in reversed(range(n)):  # bottom-up: each answer drops those below it
+        assert ep.query(m, 0.0, 0.0) is True
+    kept = [not any(i in ep.desc(j) for j in range(i)) for i in range(n)]
+    assert 0 < sum(kept) < n and ep.asked.tolist() == kept
+    assert [a is not None for a in ep.answer] == kept
+    assert ep.conf.tolist() == np.where(kept, ep.expert, ep.prior).tolist()
 
 
 def test_forward_pass_reruns_descendants_after_answer():
@@ -266,6 +303,35 @@ def test_jsonl_round_trip_is_lossless(tmp_path):
     buf = io.StringIO()
     rec.to_jsonl(buf)
     assert EpisodeRecord.from_jsonl(buf.getvalue().splitlines()).events == rec.events
+
+
+def test_episode_end_holds_the_outcome_and_keeps_its_on_disk_form():
+    from modularhil.driver import Outcome
+    from modularhil.events import event_from_dict
+
+    outcome = Outcome(
+        success=False,
+        reason=EndReason.MAX_EXECUTIONS,
+        queries=2,
+        executions=3,
+        failed_attempts=3,
+        query_cost=0.64,
+        computation_time_s=1.5e-05,
+        timesteps=5,
+    )
+    end = EpisodeEnd.from_outcome(outcome, t=5, at=12.5)
+    buf = io.StringIO()
+    EpisodeRecord([end]).to_jsonl(buf)
+    line = (
+        '{"type":"end","t":5,"at":12.5,"success":false,"reason":"max_executions",'
+        '"queries":2,"executions":3,"failed_attempts":3,"query_cost":0.64,'
+        '"computation_time_s":1.5e-05}\n'
+    )
+    assert buf.getvalue() == line  # byte for byte: the format of existing logs
+    back = event_from_dict(json.loads(line))
+    assert back == end and back.reason is EndReason.MAX_EXECUTIONS
+    assert {r.value for r in EndReason} == {"success", "horizon", "max_executions"}
+    assert all(r == r.value for r in EndReason)  # compares (and serialises) as its string
 
 
 def test_bad_jsonl_line_is_reported_with_its_number():

@@ -591,3 +591,14 @@ def test_large_n_low_confidence_does_not_underflow() -> None:
         first = int(np.flatnonzero(candidates)[0])
         expected = 1.0 - 0.1**k
         assert BruteForce().objective(view)[first] - view.cost[first] == pytest.approx(expected)
+
+
+def test_earliest_min_takes_the_earliest_candidate_when_all_are_infinite():
+    from modularhil.selectors.base import earliest_min
+
+    inf = np.inf
+    assert earliest_min(np.array([inf, inf]), np.array([False, True])) == 1
+    assert earliest_min(np.array([inf, inf, inf]), np.array([False, True, True])) == 1
+    assert earliest_min(np.array([1.0, inf]), np.array([False, True])) == 1
+    assert earliest_min(np.array([inf, inf]), np.array([False, False])) is None
+    assert earliest_min(np.array([2.0, 1.0, 1.0]), np.array([True, True, True])) == 1

@@ -81,7 +81,7 @@ def test_expert_noise_flips_answers_at_the_right_rate():
         lt = LogicTrial(sample_trial(s, 0, k))
         ep = LogicEpisode(lt)
         for m in range(len(lt.names)):
-            truth = ep._gate(m)
+            truth = ep.correct_output(m)
             ep.query(m, 0.0, 0.0)
             total += 1
             wrong += ep.answer[m] != truth

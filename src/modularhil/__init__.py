@@ -8,7 +8,15 @@ whether to ask or to act; :class:`RecoveryLoop` runs the episode against a
 """
 
 from modularhil.answers import Answer, AnswerCache
-from modularhil.driver import EpisodeWorld, Outcome, drive
+from modularhil.driver import (
+    EndReason,
+    EpisodeWorld,
+    Outcome,
+    RecoveryPolicy,
+    SelectThenAsk,
+    drive,
+    drive_policy,
+)
 from modularhil.events import (
     EpisodeEnd,
     EpisodeRecord,
@@ -20,8 +28,10 @@ from modularhil.events import (
     QueryEvent,
     UnansweredQuery,
 )
+from modularhil.evidence_aware import Belief, EvidenceAware
 from modularhil.graph import STATE, Gate, GraphError, Module, ModuleGraph, PastQuery, chain
 from modularhil.graphfile import graph_from_dict, graph_from_text, load_graph, save_graph
+from modularhil.method import Method
 from modularhil.objectives import (
     episode_objective,
     product_of_confidences,
@@ -74,14 +84,17 @@ __all__ = [
     "STATE",
     "Answer",
     "AnswerCache",
+    "Belief",
     "BinaryTreeQuery",
     "BruteForce",
     "ConfidenceQuery",
+    "EndReason",
     "EpisodeEnd",
     "EpisodeRecord",
     "EpisodeStart",
     "EpisodeWorld",
     "Event",
+    "EvidenceAware",
     "ExecuteFirst",
     "ExecutionEvent",
     "Executor",
@@ -91,6 +104,7 @@ __all__ = [
     "GraphQuery",
     "Human",
     "JsonlEventWriter",
+    "Method",
     "Module",
     "ModuleGraph",
     "ModuleOutput",
@@ -108,12 +122,15 @@ __all__ = [
     "QueryUntilConfidentWorkloadAware",
     "QueryingAlgorithm",
     "RecoveryLoop",
+    "RecoveryPolicy",
     "RoundState",
+    "SelectThenAsk",
     "SelectionView",
     "TopoQuery",
     "UnansweredQuery",
     "chain",
     "drive",
+    "drive_policy",
     "earliest_min",
     "episode_objective",
     "graph_from_dict",

@@ -8,6 +8,7 @@ asked again (docs/semantics.md#answer-cache).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -15,6 +16,24 @@ import numpy as np
 import numpy.typing as npt
 
 from modularhil.graph import ModuleGraph
+
+
+def record_answer(
+    module: int, descendants: Sequence[int], answered: npt.NDArray[np.bool_]
+) -> list[int]:
+    """The invalidation rule, on a mask of valid answers in topological order.
+
+    Marks ``module`` answered and every answered module among ``descendants`` (those
+    of ``module``) no longer answered, in place; returns the latter, in the order of
+    ``descendants``. The caller drops their answers and restores their own outputs
+    and prior confidences. Both :class:`AnswerCache` and the synthetic engine's
+    episodes record answers through this.
+    """
+    dropped = [d for d in descendants if answered[d]]
+    for d in dropped:
+        answered[d] = False
+    answered[module] = True
+    return dropped
 
 
 @dataclass(frozen=True, slots=True)
@@ -37,13 +56,12 @@ class AnswerCache:
     def record(self, module: str, value: Any, t: int) -> list[str]:
         """Store an answer; drop (and return, in topological order) descendants' answers."""
         i = self._graph.index(module)
-        dropped = [d for d in self._graph.descendant_indices(i) if self._mask[d]]
-        for d in dropped:
-            del self._answers[self._graph.order[d]]
-            self._mask[d] = False
+        dropped = record_answer(i, self._graph.descendant_indices(i), self._mask)
+        names = [self._graph.order[d] for d in dropped]
+        for name in names:
+            del self._answers[name]
         self._answers[module] = Answer(module, value, t)
-        self._mask[i] = True
-        return [self._graph.order[d] for d in dropped]
+        return names
 
     def get(self, module: str) -> Answer | None:
         return self._answers.get(module)

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from enum import StrEnum
 from typing import Protocol
 
 from modularhil.querying import QueryingAlgorithm, RoundState
@@ -33,9 +34,10 @@ class EpisodeWorld(Protocol):
         """The selector's view now (current confidences, costs at ``t``, answered)."""
         ...
 
-    def query(self, module: int, cost: float, compute_s: float) -> bool | None:
-        """Ask about ``module``, apply the answer, advance ``t`` by one. Return False
-        when the person gave no answer (``t`` stays): the robot then acts."""
+    def query(self, module: int, cost: float, compute_s: float) -> bool:
+        """Ask about ``module``. True: answered; the answer is applied and ``t``
+        advanced by one. False: the person gave no answer in time (``t`` stays); the
+        robot then acts."""
         ...
 
     def execute(self, compute_s: float) -> bool:
@@ -74,18 +76,63 @@ class SelectThenAsk:
         return f"SelectThenAsk({self.selector!r}, {self.algorithm!r})"
 
 
+class EndReason(StrEnum):
+    """Why an episode ended (the values are what event logs and results store)."""
+
+    SUCCESS = "success"
+    """An execution succeeded."""
+    HORIZON = "horizon"
+    """The clock reached the horizon T."""
+    MAX_EXECUTIONS = "max_executions"
+    """The maximum number of executions was spent."""
+
+
+METRICS = ("task_cost", "query_cost", "failed_attempts", "computation_time_s", "total_timesteps")
+"""The paper's five per-trial metrics, by their JSON/column names."""
+
+
+def paper_metrics(
+    *,
+    success: bool,
+    query_cost: float,
+    failed_attempts: int,
+    computation_time_s: float,
+    total_timesteps: int,
+) -> dict[str, float]:
+    """The paper's five metrics of one episode (docs/semantics.md#metrics), keyed by
+    :data:`METRICS`: Task Cost 0 on success else 1, Query Cost, Failed Attempts,
+    Computation Time and Total Timesteps (queries plus executions)."""
+    return {
+        "task_cost": 0.0 if success else 1.0,
+        "query_cost": query_cost,
+        "failed_attempts": float(failed_attempts),
+        "computation_time_s": computation_time_s,
+        "total_timesteps": float(total_timesteps),
+    }
+
+
 @dataclass(frozen=True, slots=True)
 class Outcome:
     """How an episode ended, with the paper's per-trial counts."""
 
     success: bool
-    reason: str
+    reason: EndReason
     queries: int
     executions: int
     failed_attempts: int
     query_cost: float
     computation_time_s: float
     timesteps: int
+
+    def metrics(self) -> dict[str, float]:
+        """The paper's five metrics (:func:`paper_metrics`)."""
+        return paper_metrics(
+            success=self.success,
+            query_cost=self.query_cost,
+            failed_attempts=self.failed_attempts,
+            computation_time_s=self.computation_time_s,
+            total_timesteps=self.queries + self.executions,
+        )
 
 
 def drive(
@@ -110,10 +157,10 @@ def drive_policy(
     executions = failed = queries = 0
     query_cost = compute_total = 0.0
     success = False
-    reason = "horizon"
+    reason = EndReason.HORIZON
     while world.t < horizon:
         if max_executions is not None and executions >= max_executions:
-            reason = "max_executions"
+            reason = EndReason.MAX_EXECUTIONS
             break
         round_queries = 0
         compute = 0.0
@@ -128,7 +175,7 @@ def drive_policy(
             answered = world.query(m, cost, compute)
             compute_total += compute
             compute = 0.0
-            if answered is False:
+            if not answered:
                 break  # no answer in time: act on the current outputs
             queries += 1
             query_cost += cost
@@ -145,7 +192,7 @@ def drive_policy(
         executions += 1
         if ok:
             success = True
-            reason = "success"
+            reason = EndReason.SUCCESS
             break
         failed += 1
     return Outcome(

@@ -21,6 +21,8 @@ from typing import IO, Any, ClassVar
 
 import numpy as np
 
+from modularhil.driver import EndReason, Outcome, paper_metrics
+
 
 def jsonable(value: Any) -> Any:
     """``value`` as JSON data (numpy scalars/arrays and tuples become JSON types)."""
@@ -118,16 +120,30 @@ class ExecutionEvent(Event):
 
 @dataclass(frozen=True, kw_only=True)
 class EpisodeEnd(Event):
-    """Summary; ``reason`` is ``success``, ``horizon`` or ``max_executions``."""
+    """Summary: the episode's :class:`~modularhil.driver.Outcome` (its timesteps are
+    ``t``); ``reason`` is an :class:`~modularhil.driver.EndReason`, stored as its
+    value (``success``, ``horizon`` or ``max_executions``)."""
 
     kind: ClassVar[str] = "end"
     success: bool
-    reason: str
+    reason: EndReason
     queries: int
     executions: int
     failed_attempts: int
     query_cost: float
     computation_time_s: float
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "reason", EndReason(self.reason))  # read back: a str
+
+    @classmethod
+    def from_outcome(cls, outcome: Outcome, *, t: int, at: float) -> EpisodeEnd:
+        """The end event of an episode that ended with ``outcome``."""
+        return cls(t=t, at=at, **{name: getattr(outcome, name) for name in _END_FIELDS})
+
+
+_END_FIELDS = tuple(f.name for f in fields(EpisodeEnd) if f.name not in ("t", "at"))
+"""The Outcome fields an :class:`EpisodeEnd` holds (all but ``timesteps``, its ``t``)."""
 
 
 EVENT_TYPES: dict[str, type[Event]] = {
@@ -216,14 +232,14 @@ class EpisodeRecord:
         return math.fsum(e.compute_time_s for e in steps)
 
     def metrics(self) -> dict[str, float]:
-        """The paper's five metrics for this episode."""
-        return {
-            "task_cost": float(self.task_cost),
-            "query_cost": self.query_cost,
-            "failed_attempts": float(self.failed_attempts),
-            "computation_time_s": self.computation_time_s,
-            "total_timesteps": float(self.total_timesteps),
-        }
+        """The paper's five metrics for this episode (:func:`~modularhil.driver.paper_metrics`)."""
+        return paper_metrics(
+            success=self.success,
+            query_cost=self.query_cost,
+            failed_attempts=self.failed_attempts,
+            computation_time_s=self.computation_time_s,
+            total_timesteps=self.total_timesteps,
+        )
 
     def to_jsonl(self, path: str | Path | IO[str]) -> None:
         """Write one JSON object per line (atomically when given a path)."""

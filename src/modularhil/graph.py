@@ -21,13 +21,75 @@ from collections import deque
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
-from typing import Any, Protocol, runtime_checkable
+from typing import Any, Protocol, TypeVar, overload, runtime_checkable
 
 import numpy as np
 import numpy.typing as npt
 
 STATE = "state"
 """Name of the implicit source module that carries the state ``s``."""
+
+
+Rows = TypeVar("Rows", int, npt.NDArray[np.bool_])
+"""Many worlds' Boolean values of one module at once: a Python integer used as a bit
+set (bit p: world p) or a numpy Boolean array (element p: world p)."""
+
+
+@overload
+def gate_value(
+    is_and: bool,
+    takes_state: bool,
+    parents: Iterable[int],
+    outputs: Sequence[object],
+    state: bool = True,
+) -> bool: ...
+
+
+@overload
+def gate_value(
+    is_and: bool, takes_state: bool, parents: Iterable[int], outputs: Sequence[Rows], state: Rows
+) -> Rows: ...
+
+
+def gate_value(
+    is_and: bool,
+    takes_state: bool,
+    parents: Iterable[int],
+    outputs: Sequence[Any],
+    state: Any = True,
+) -> Any:
+    """A module's gate applied to its inputs: the one AND/OR rule of the logic-gate world.
+
+    The inputs are ``outputs[p]`` for every ``p`` in ``parents`` (indices in the
+    topological order, ``state`` left out) and, when ``takes_state``, the state.
+    AND is true iff every input is; OR iff at least one is
+    (docs/semantics.md#synthetic-world).
+
+    Scalar form (``state`` a ``bool``, True by default: the state is ``True``):
+    ``outputs`` are truth values and the result is a ``bool``.
+
+    Packed form (``state`` an ``int`` or a numpy Boolean array): ``outputs`` are
+    :data:`Rows`, many worlds evaluated at once, and ``state`` is the all-true row
+    (the state is True in every world: every bit of the rows in use set, or an
+    all-True array); the rule is applied world by world with ``&`` and ``|`` and the
+    result is a row of the same kind. Nothing is modified in place.
+    """
+    if state is True or state is False:  # the scalar form (a bool: one of these two)
+        get = outputs.__getitem__  # map(get, ...) keeps the loop in C (the engine's hot path)
+        if is_and:
+            return (state or not takes_state) and all(map(get, parents))
+        return (takes_state and state) or any(map(get, parents))
+    if is_and:
+        v = state  # the all-true row: the identity of &, and the state's value
+        for p in parents:
+            v = v & outputs[p]
+        return v
+    if takes_state:
+        return state
+    v = state ^ state  # the all-false row
+    for p in parents:
+        v = v | outputs[p]
+    return v
 
 
 class GraphError(ValueError):
@@ -323,13 +385,15 @@ class ModuleGraph:
         return dict(zip(self.order, out, strict=True))
 
     def gate_value(self, i: int, outputs: Sequence[bool], state: bool = True) -> bool:
-        """Module ``i``'s gate applied to its parents' current Boolean outputs."""
-        vals = [outputs[p] for p in self._parents_idx[i]]
-        if self.takes_state(i):
-            vals.append(state)
-        if self.modules_in_order[i].gate is Gate.AND:
-            return all(vals)
-        return any(vals)
+        """Module ``i``'s gate applied to its parents' current Boolean outputs
+        (:func:`gate_value` with this graph's structure)."""
+        return gate_value(
+            self._in_order[i].gate is Gate.AND,
+            self.takes_state(i),
+            self._parents_idx[i],
+            outputs,
+            state,
+        )
 
     # ---- (de)serialisation -----------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -381,18 +445,6 @@ class ModuleGraph:
         )
         ce = self.expert_confidence if expert_confidence is None else expert_confidence
         return ModuleGraph(mods, expert_confidence=ce, name=self.name)
-
-    def to_networkx(self) -> Any:
-        """The module graph as a ``networkx.DiGraph`` (``state`` included)."""
-        import networkx as nx
-
-        g = nx.DiGraph()
-        g.add_node(STATE)
-        for m in self.modules:
-            g.add_node(m.name, gate=m.gate.value, confidence=m.confidence)
-            for p in m.parents:
-                g.add_edge(p, m.name)
-        return g
 
 
 def _topological_order(modules: Sequence[Module]) -> tuple[str, ...]:

@@ -30,7 +30,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from modularhil.answers import AnswerCache
-from modularhil.driver import drive
+from modularhil.driver import EpisodeWorld, drive
 from modularhil.events import (
     EpisodeEnd,
     EpisodeRecord,
@@ -42,6 +42,7 @@ from modularhil.events import (
     UnansweredQuery,
     jsonable,
 )
+from modularhil.evidence_aware import Belief, EvidenceAware
 from modularhil.graph import STATE, GraphError, ModuleGraph, PastQuery
 from modularhil.querying import QueryingAlgorithm
 from modularhil.selectors.base import ModuleSelector
@@ -103,8 +104,10 @@ class RecoveryLoop:
 
     ``horizon`` defaults to T = 2N with N counting the state (as in the paper's
     synthetic study). ``max_executions`` optionally caps attempts (the feeding
-    protocol allows 3 per item). ``view_transform`` may replace the selectors' view
-    each step (e.g. with posterior confidences: the evidence-aware option).
+    protocol allows 3 per item). ``belief`` turns on the evidence-aware option: it
+    observes every event, the selectors see its posterior confidences and the
+    querying algorithm never executes while it says execution must fail
+    (:class:`~modularhil.evidence_aware.EvidenceAware`).
     """
 
     def __init__(
@@ -116,7 +119,7 @@ class RecoveryLoop:
         horizon: int | None = None,
         max_executions: int | None = None,
         on_event: Callable[[Event], None] | None = None,
-        view_transform: Callable[[SelectionView], SelectionView] | None = None,
+        belief: Belief[Event] | None = None,
     ) -> None:
         missing = [n for n in graph.order if n not in policies]
         if missing:
@@ -139,7 +142,7 @@ class RecoveryLoop:
         self.horizon = int(horizon)
         self.max_executions = max_executions
         self.on_event = on_event
-        self.view_transform = view_transform
+        self.belief = belief
 
     def run(self, state: Any, human: Human, executor: Executor, **meta: Any) -> EpisodeRecord:
         """Play one episode from ``state``; ``meta`` is stored in the start event."""
@@ -168,6 +171,8 @@ class _Episode:
     # -- events --------------------------------------------------------------
     def emit(self, event: Event) -> None:
         self.record.events.append(event)
+        if self.loop.belief is not None:
+            self.loop.belief.observe(event)
         if self.loop.on_event is not None:
             self.loop.on_event(event)
 
@@ -209,7 +214,7 @@ class _Episode:
         )
 
     def view(self) -> SelectionView:
-        view = SelectionView(
+        return SelectionView(
             names=self.g.order,
             confidence=self.conf.copy(),
             cost=self.g.costs(self.t, self.history),
@@ -218,8 +223,6 @@ class _Episode:
             expert_confidence=self.expert,
             t=self.t,
         )
-        transform = self.loop.view_transform
-        return view if transform is None else transform(view)
 
     # -- the loop --------------------------------------------------------------
     def play(self, meta: dict[str, Any]) -> EpisodeRecord:
@@ -238,20 +241,13 @@ class _Episode:
             )
         )
         self.run_modules(list(range(len(self.g.order))))
-        outcome = drive(self, loop.selector, loop.algorithm, loop.horizon, loop.max_executions)
-        self.emit(
-            EpisodeEnd(
-                t=self.t,
-                at=time.time(),
-                success=outcome.success,
-                reason=outcome.reason,
-                queries=outcome.queries,
-                executions=outcome.executions,
-                failed_attempts=outcome.failed_attempts,
-                query_cost=outcome.query_cost,
-                computation_time_s=outcome.computation_time_s,
-            )
-        )
+        world: EpisodeWorld = self
+        algorithm = loop.algorithm
+        if loop.belief is not None:
+            aware = EvidenceAware(self, loop.belief)
+            world, algorithm = aware, aware.guard(algorithm)
+        outcome = drive(world, loop.selector, algorithm, loop.horizon, loop.max_executions)
+        self.emit(EpisodeEnd.from_outcome(outcome, t=self.t, at=time.time()))
         return self.record
 
     def execute(self, compute_s: float) -> bool:

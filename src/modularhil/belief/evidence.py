@@ -34,7 +34,10 @@ from types import MappingProxyType
 import numpy as np
 import numpy.typing as npt
 
-from modularhil.graph import ModuleGraph
+from modularhil.answers import record_answer
+from modularhil.belief.posterior import posterior_view
+from modularhil.graph import ModuleGraph, gate_value
+from modularhil.view import SelectionView
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -133,13 +136,23 @@ Evidence = Answered | Executed
 
 
 def cache_after(graph: ModuleGraph, item: Evidence) -> dict[int, bool]:
-    """The answers in effect after ``item`` (a new answer invalidates its descendants')."""
+    """The answers in effect after ``item`` (a new answer invalidates its descendants',
+    by :func:`~modularhil.answers.record_answer`)."""
     if isinstance(item, Executed):
         return dict(item.cache)
-    below = set(graph.descendant_indices(item.module))
-    out = {k: v for k, v in item.cache.items() if k not in below}
+    out = _without_answers_below(graph, item.cache, item.module)
     out[item.module] = item.value
     return out
+
+
+def _without_answers_below(
+    graph: ModuleGraph, cache: Mapping[int, bool], module: int
+) -> dict[int, bool]:
+    """``cache`` less the answers that a new answer for ``module`` invalidates."""
+    answered = np.zeros(len(graph.order), dtype=bool)
+    answered[list(cache)] = True
+    dropped = set(record_answer(module, graph.descendant_indices(module), answered))
+    return {k: v for k, v in cache.items() if k not in dropped}
 
 
 # ---- bit rows <-> numpy --------------------------------------------------------------
@@ -397,20 +410,6 @@ class PackedWorld:
                 raise ValueError(f"{item!r}: cached module {k} out of range 0..{self.n - 1}")
 
     # ---- gates -----------------------------------------------------------------------
-    def gate(self, i: int, out: Sequence[int], full: int) -> int:
-        """Module ``i``'s gate over its parents' output rows."""
-        if self.is_and[i]:
-            v = full
-            for p in self.parents[i]:
-                v &= out[p]
-            return v
-        if self.takes_state[i]:
-            return full
-        v = 0
-        for p in self.parents[i]:
-            v |= out[p]
-        return v
-
     def plan(self, cache: Mapping[int, bool]) -> Plan:
         """Every module in topological order, cached ones as constants."""
         return tuple((i, -1 if i not in cache else int(cache[i])) for i in range(self.n))
@@ -454,18 +453,8 @@ class PackedWorld:
         for i, c in plan:
             if c >= 0:
                 out[i] = full if c else 0
-            elif is_and[i]:
-                v = notz[i]
-                for p in parents[i]:
-                    v &= out[p]
-                out[i] = v
-            elif state[i]:
-                out[i] = notz[i]
             else:
-                v = 0
-                for p in parents[i]:
-                    v |= out[p]
-                out[i] = v & notz[i]
+                out[i] = gate_value(is_and[i], state[i], parents[i], out, full) & notz[i]
 
     def forward(self, notz: Sequence[int], full: int, cache: Mapping[int, bool]) -> list[int]:
         """Every module's output row under ``cache``."""
@@ -487,7 +476,8 @@ class PackedWorld:
         self.run(out, notz, full, step.plan)
         if isinstance(item, Executed):
             return out[self.leaf]
-        return self.gate(item.module, out, full)
+        m = item.module
+        return gate_value(self.is_and[m], self.takes_state[m], self.parents[m], out, full)
 
     def item_value(self, item: Evidence, notz: Sequence[int], full: int) -> int:
         """The row ``item`` reads, computed from scratch."""
@@ -630,6 +620,22 @@ class PackedBelief:
         """The evidence so far, in the order it was given."""
         return tuple(self._evidence)
 
+    # -- the evidence-aware option's Belief (modularhil.evidence_aware) ----------------
+    def update(self, item: Evidence) -> None:
+        raise NotImplementedError
+
+    def observe(self, evidence: Evidence) -> None:
+        """Condition on an answer or an execution outcome (:meth:`update`)."""
+        self.update(evidence)
+
+    def view(self, view: SelectionView) -> SelectionView:
+        """:func:`~modularhil.belief.posterior.posterior_view` of ``view``."""
+        return posterior_view(view, self)
+
+    def success_now(self) -> float:
+        """P(executing now succeeds | evidence), with the answers now in effect."""
+        return float(self.success_probability())
+
     @property
     def current_cache(self) -> dict[int, bool]:
         """The answers in effect after the last evidence item (none before any)."""
@@ -678,11 +684,8 @@ class PackedBelief:
         """
         if not 0 <= module < self.world.n:
             raise ValueError(f"module {module} out of range 0..{self.world.n - 1}")
-        c = self._resolve_cache(cache)
+        c = _without_answers_below(self.world.graph, self._resolve_cache(cache), module)
         c.pop(module, None)
-        for d in range(self.world.n):  # a new answer invalidates those below it
-            if d != module and (self.world.down[module] >> d) & 1:
-                c.pop(d, None)
         w = self._weights()
         ce = float(self.world.expert[module])
 

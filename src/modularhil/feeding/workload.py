@@ -14,7 +14,7 @@ from modularhil.feeding.modules import FeedingModule
 from modularhil.workload.base import QueryType
 from modularhil.workload.table import TableWorkload
 
-BITE_ACQUISITION_TYPES = {
+BITE_ACQUISITION_TYPES: dict[str, QueryType] = {
     FeedingModule.FOOD_TYPE: QueryType("easy", "MCQ"),  # M1: "a food item that is on the plate?"
     FeedingModule.BOUNDING_BOX: QueryType("easy", "BB"),  # M2: two corners on the plate image
     FeedingModule.SKILL: QueryType("easy", "MCQ"),  # M3: "what skill should I use?"

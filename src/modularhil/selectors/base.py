@@ -36,11 +36,9 @@ def earliest_min(values: FloatArray, mask: BoolArray, tol: float = TIE_TOL) -> i
     """Index of the smallest value among ``mask`` (ties within ``tol``: the earliest)."""
     v = np.where(mask, values, np.inf)
     i = int(v.argmin())
-    if not mask[i]:
-        return None  # nothing in the mask
     best = v[i]
-    if best == np.inf:
-        return i  # every candidate is infinitely expensive: the earliest
+    if best == np.inf:  # every candidate is infinitely expensive (or there is none)
+        return int(mask.argmax()) if mask.any() else None
     return int((v <= best + tol).argmax())
 
 

@@ -23,7 +23,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 import numpy.typing as npt
 
-from modularhil.driver import Outcome
+from modularhil.driver import EndReason, Outcome
 from modularhil.objectives import reward_estimate
 from modularhil.querying import (
     ExecuteFirst,
@@ -44,7 +44,7 @@ from modularhil.selectors import (
 )
 from modularhil.selectors.base import TIE_TOL
 from modularhil.selectors.closed_forms import SAFE_PRODUCT, product_excluding_each
-from modularhil.sim.engine import LogicEpisode, LogicTrial
+from modularhil.sim.episode import LogicEpisode, LogicTrial
 
 F = npt.NDArray[np.float64]
 B = npt.NDArray[np.bool_]
@@ -93,7 +93,7 @@ def brute_force_rows(b: Batch) -> F:
     c, ce, g, q = b.conf, b.expert, b.is_and, b.cost
     c_and = np.where(g, c, 1.0)
     p, safe = _row_log_products(c_and)
-    s = np.where(~g, 1.0 - c, 0.0).sum(axis=1)
+    s = np.sum(1.0 - c, where=~g, axis=1)  # as the scalar closed form sums (same rounding)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         and_term = p[:, None] * ce / c_and
     out = q - np.where(g, and_term, (p[:, None] + ce) - c) + (1.0 + s)[:, None]
@@ -306,7 +306,7 @@ def run_batch(
     return [
         Outcome(
             success=bool(success[r]),
-            reason="success" if success[r] else "horizon",
+            reason=EndReason.SUCCESS if success[r] else EndReason.HORIZON,
             queries=int(queries[r]),
             executions=int(executions[r]),
             failed_attempts=int(failed[r]),

@@ -1,10 +1,11 @@
 """The fast trial engine of the synthetic study.
 
-:class:`LogicEpisode` is the logic-gate world of :mod:`modularhil.sim.logic_world`
-kept in flat arrays and lists instead of callables and events, driven by the same
-:func:`~modularhil.driver.drive` as the real-robot loop, so its metrics equal those
-of :class:`~modularhil.recovery.RecoveryLoop` on the same trial (the tests check
-this) at a fraction of the cost. :func:`run_trials` plays many trials of one cell.
+One trial is played by a :class:`~modularhil.sim.episode.LogicEpisode` (the
+logic-gate world in flat arrays, driven by the same :func:`~modularhil.driver.drive`
+as the real-robot loop); :func:`play_trials` plays many trials of one cell with one
+method, batched (:mod:`modularhil.sim.batched`) when it can, and :func:`run_trials`
+samples and plays a cell. :class:`LogicTrial`, :class:`LogicEpisode` and
+:class:`HistoryWorkload` live in :mod:`modularhil.sim.episode` and are re-exported.
 """
 
 from __future__ import annotations
@@ -15,128 +16,24 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from modularhil.driver import Outcome, drive
+from modularhil.driver import METRICS, Outcome, drive
 from modularhil.querying import QueryingAlgorithm
 from modularhil.selectors.base import ModuleSelector
-from modularhil.sim.generator import Trial, WorldSetting, sample_trial
-from modularhil.view import SelectionView
+from modularhil.sim.batched import run_batch, supports
+from modularhil.sim.episode import HistoryWorkload, LogicEpisode, LogicTrial
+from modularhil.sim.evidence_episode import play_evidence
+from modularhil.sim.generator import WorldSetting, sample_trial
 
-METRICS = ("task_cost", "query_cost", "failed_attempts", "computation_time_s", "total_timesteps")
-"""The paper's five per-trial metrics, by their JSON/column names."""
-
-
-class LogicTrial:
-    """The static part of a trial in flat lists and arrays (built once, played often)."""
-
-    def __init__(self, trial: Trial) -> None:
-        g = trial.graph
-        n = len(g.order)
-        self.trial = trial
-        self.n = n
-        self.names = g.order
-        self.parents = [g.parent_indices(i) for i in range(n)]
-        self.state_fed = [g.takes_state(i) for i in range(n)]
-        self.is_and_list = g.is_and.tolist()
-        self.is_and = g.is_and
-        self.correct = trial.correct.tolist()
-        self.prior = g.prior_confidence
-        self.expert = g.expert_confidences
-        self.expert_list = self.expert.tolist()
-        self.cost = g.costs()
-        self.graph = g
-        # Every module's output before any answer (the same for every method).
-        self.initial = list(g.evaluate_gates(trial.correct).values())
-
-
-class LogicEpisode:
-    """One play of a trial in the logic-gate world (an :class:`~modularhil.driver.EpisodeWorld`)."""
-
-    def __init__(self, trial: Trial | LogicTrial, workload: HistoryWorkload | None = None) -> None:
-        lt = trial if isinstance(trial, LogicTrial) else LogicTrial(trial)
-        self.workload = workload
-        self.query_times: list[int] = []
-        self.names = lt.names
-        self.parents = lt.parents
-        self.state_fed = lt.state_fed
-        self.is_and_list = lt.is_and_list
-        self.is_and = lt.is_and
-        self.correct = lt.correct
-        self.prior = lt.prior
-        self.expert = lt.expert
-        self.expert_list = lt.expert_list
-        self.cost = lt.cost
-        self.desc = lt.graph.descendant_indices
-        self.noise = lt.trial.noise()
-        n = lt.n
-        self.conf = self.prior.copy()
-        self.asked = np.zeros(n, dtype=bool)
-        self.answer: list[bool | None] = [None] * n
-        self.out = list(lt.initial)
-        self.t = 0
-        # One view for the whole episode: its arrays are this episode's own, updated in
-        # place by query(); only t changes between other steps.
-        self._view = SelectionView(
-            self.names, self.conf, self.cost, self.is_and, self.asked, self.expert, 0
-        )
-
-    def _gate(self, i: int) -> bool:
-        out = self.out
-        if self.is_and_list[i]:
-            return all(out[p] for p in self.parents[i])  # the state input is True
-        return self.state_fed[i] or any(out[p] for p in self.parents[i])
-
-    def _recompute(self, indices: Sequence[int] | range) -> None:
-        for i in indices:
-            a = self.answer[i]
-            self.out[i] = a if a is not None else (self.correct[i] and self._gate(i))
-
-    def view(self) -> SelectionView:
-        self._view.t = self.t
-        if self.workload is not None:
-            self._view.cost = self.cost * self.workload.multiplier(self.t, self.query_times)
-        return self._view
-
-    def query(self, module: int, cost: float, compute_s: float) -> None:
-        self.query_times.append(self.t)
-        truth = self._gate(module)
-        if self.noise.random() >= self.expert_list[module]:
-            truth = not truth
-        self.answer[module] = truth
-        self.asked[module] = True
-        self.conf[module] = self.expert[module]
-        below = self.desc(module)
-        for d in below:
-            if self.asked[d]:
-                self.asked[d] = False
-                self.answer[d] = None
-                self.conf[d] = self.prior[d]
-        self._recompute([module, *below])
-        self.t += 1
-
-    def execute(self, compute_s: float) -> bool:
-        self.t += 1
-        return self.out[-1] is True  # the action module is last in topological order
-
-
-class HistoryWorkload:
-    """Time-varying query costs for the synthetic world: q_i(t) = q_i * m(t, history).
-
-    m is a :class:`~modularhil.workload.HistoryAwareWorkload` with intercept 1 and
-    weight ``scale`` on the recency sum sum_k exp(-(t - t_k) / tau) over earlier
-    queries: every query raises the cost of the next ones, and the effect fades.
-    """
-
-    def __init__(self, scale: float = 0.5, tau: float = 3.0) -> None:
-        from modularhil.workload import HistoryAwareWorkload, QueryType
-
-        self.scale, self.tau = float(scale), float(tau)
-        self._model = HistoryAwareWorkload({"intercept": 1.0, "recent": self.scale}, self.tau)
-        self._type = QueryType()
-
-    def multiplier(self, t: int, query_times: Sequence[int]) -> float:
-        from modularhil.workload import TimedQuery
-
-        return self._model.predict(self._type, t, [TimedQuery(self._type, k) for k in query_times])
+__all__ = [
+    "METRICS",
+    "HistoryWorkload",
+    "LogicEpisode",
+    "LogicTrial",
+    "TrialResult",
+    "horizon_for",
+    "play_trials",
+    "run_trials",
+]
 
 
 @dataclass(frozen=True, slots=True)
@@ -147,14 +44,8 @@ class TrialResult:
     outcome: Outcome
 
     def metrics(self) -> dict[str, float]:
-        o = self.outcome
-        return {
-            "task_cost": 0.0 if o.success else 1.0,
-            "query_cost": o.query_cost,
-            "failed_attempts": float(o.failed_attempts),
-            "computation_time_s": o.computation_time_s,
-            "total_timesteps": float(o.queries + o.executions),
-        }
+        """The paper's five metrics (:meth:`~modularhil.driver.Outcome.metrics`)."""
+        return self.outcome.metrics()
 
 
 def horizon_for(setting: WorldSetting) -> int:
@@ -174,11 +65,7 @@ def play_trials(
     (:func:`modularhil.sim.evidence_episode.play_evidence`) when ``evidence``; else
     batched when the pair has a batched form (:mod:`modularhil.sim.batched`) and costs
     are static; else one episode at a time."""
-    from modularhil.sim.batched import run_batch, supports
-
     if evidence:
-        from modularhil.sim.evidence_episode import play_evidence
-
         return [play_evidence(lt, selector, algorithm, horizon, workload) for lt in trials]
     if workload is None and supports(selector, algorithm):
         return run_batch(trials, selector, algorithm, horizon)

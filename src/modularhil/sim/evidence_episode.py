@@ -1,7 +1,8 @@
-"""The evidence-aware option in the synthetic world (beyond the paper, issue 7).
+"""The evidence-aware option in the synthetic world (beyond the paper).
 
-A :class:`~modularhil.sim.engine.LogicEpisode` whose selectors and querying
-algorithms see *posterior* confidences: a belief over which modules are faulty
+A :class:`~modularhil.sim.episode.LogicEpisode` wrapped in the one evidence-aware
+adapter, :class:`~modularhil.evidence_aware.EvidenceAware`, so its selectors and
+querying algorithms see *posterior* confidences: a belief over which modules are faulty
 (:mod:`modularhil.belief`) is updated with the evidence a real robot has -- each
 answer's value read through the gates and whether it differed from the module's
 own output, and each execution's outcome -- never with the hidden fault vector.
@@ -17,21 +18,36 @@ With the option off, nothing here runs and the paper's behaviour is unchanged.
 
 from __future__ import annotations
 
-from modularhil.belief import Answered, ExactBelief, Executed, SampledBelief, posterior_view
+from modularhil.belief import ExactBelief, SampledBelief
 from modularhil.driver import Outcome, drive
+from modularhil.evidence_aware import EvidenceAware
 from modularhil.querying import KnownFailureGuard, QueryingAlgorithm
 from modularhil.selectors.base import ModuleSelector
-from modularhil.sim.engine import HistoryWorkload, LogicEpisode, LogicTrial
-from modularhil.view import SelectionView
+from modularhil.sim.episode import HistoryWorkload, LogicEpisode, LogicTrial
 
-__all__ = ["EvidenceEpisode", "KnownFailureGuard", "play_evidence"]
+__all__ = ["EvidenceEpisode", "KnownFailureGuard", "gate_belief", "play_evidence"]
 
 EXACT_UP_TO = 14
 """Enumerate fault vectors while at most this many modules are uncertain."""
 
 
-class EvidenceEpisode(LogicEpisode):
-    """A logic-gate episode whose view carries the posterior confidences."""
+def gate_belief(
+    trial: LogicTrial, particles: int = 2048, seed: int = 0
+) -> ExactBelief | SampledBelief:
+    """The belief for a logic-gate trial: exact while few modules are uncertain,
+    particles beyond (``seed`` seeds the particles)."""
+    uncertain = int(((trial.prior > 0.0) & (trial.prior < 1.0)).sum())
+    if uncertain <= EXACT_UP_TO:
+        return ExactBelief(trial.graph, trial.prior, trial.expert)
+    return SampledBelief(trial.graph, trial.prior, trial.expert, particles, seed)
+
+
+class EvidenceEpisode(EvidenceAware):
+    """A logic-gate episode seen through its belief: the episode tells the belief
+    what it observes, the selectors see the posterior
+    (:class:`~modularhil.evidence_aware.EvidenceAware`)."""
+
+    belief: ExactBelief | SampledBelief
 
     def __init__(
         self,
@@ -40,37 +56,8 @@ class EvidenceEpisode(LogicEpisode):
         particles: int = 2048,
         seed: int = 0,
     ) -> None:
-        super().__init__(trial, workload)
-        g = trial.graph
-        uncertain = int(((trial.prior > 0.0) & (trial.prior < 1.0)).sum())
-        if uncertain <= EXACT_UP_TO:
-            self.belief: ExactBelief | SampledBelief = ExactBelief(g, trial.prior, trial.expert)
-        else:
-            self.belief = SampledBelief(g, trial.prior, trial.expert, particles, seed)
-
-    def _cache(self) -> dict[int, bool]:
-        return {i: a for i, a in enumerate(self.answer) if a is not None}
-
-    def view(self) -> SelectionView:
-        return posterior_view(super().view(), self.belief)
-
-    def query(self, module: int, cost: float, compute_s: float) -> None:
-        before = self._cache()
-        # the module's own output now (the robot runs its policy; it sees the value,
-        # not whether it is right)
-        own = self.correct[module] and self._gate(module)
-        super().query(module, cost, compute_s)
-        value = bool(self.answer[module])
-        self.belief.update(Answered(module, value, bool(own) != value, before))
-
-    def success_now(self) -> float:
-        """P(executing now succeeds | evidence)."""
-        return float(self.belief.success_probability(self._cache()))
-
-    def execute(self, compute_s: float) -> bool:
-        ok = super().execute(compute_s)
-        self.belief.update(Executed(ok, self._cache()))
-        return ok
+        belief = gate_belief(trial, particles, seed)
+        super().__init__(LogicEpisode(trial, workload, observer=belief.observe), belief)
 
 
 def play_evidence(
@@ -83,4 +70,4 @@ def play_evidence(
     """One evidence-aware episode: posterior view plus the known-failure guard
     (``workload``: time-varying query costs, as in the paper's engine)."""
     ep = EvidenceEpisode(trial, workload)
-    return drive(ep, selector, KnownFailureGuard(algorithm, ep.success_now), horizon)
+    return drive(ep, selector, ep.guard(algorithm), horizon)

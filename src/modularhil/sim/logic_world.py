@@ -19,13 +19,15 @@ from typing import Any
 
 import numpy as np
 
-from modularhil.graph import Gate, ModuleGraph
+from modularhil.graph import Gate, ModuleGraph, gate_value
 from modularhil.recovery import ModuleOutput, ModulePolicy, Query
 
 
-def _gate(gate: Gate, inputs: Mapping[str, Any]) -> bool:
-    vals = [bool(v) for v in inputs.values()]
-    return all(vals) if gate is Gate.AND else any(vals)
+def _gate_of_inputs(gate: Gate, inputs: Mapping[str, Any]) -> bool:
+    """:func:`~modularhil.graph.gate_value` of a module's inputs by name (the state's
+    value, when the module takes it, is one of them)."""
+    vals = list(inputs.values())
+    return gate_value(gate is Gate.AND, False, range(len(vals)), vals)
 
 
 class LogicWorld:
@@ -70,13 +72,13 @@ class LogicWorld:
     @staticmethod
     def _policy(gate: Gate, correct: bool, confidence: float) -> ModulePolicy:
         def policy(inputs: Mapping[str, Any]) -> ModuleOutput:
-            return ModuleOutput(correct and _gate(gate, inputs), confidence)
+            return ModuleOutput(correct and _gate_of_inputs(gate, inputs), confidence)
 
         return policy
 
     def answer(self, query: Query) -> bool:
         """The expert: the correct output for the current inputs, maybe flipped."""
-        truth = _gate(self.graph.module(query.module).gate, query.inputs)
+        truth = _gate_of_inputs(self.graph.module(query.module).gate, query.inputs)
         if self.rng.random() >= self._expert[query.module]:
             return not truth
         return truth
