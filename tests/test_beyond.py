@@ -5,8 +5,9 @@ from __future__ import annotations
 from typer.testing import CliRunner
 
 from modularhil.cli import app
-from modularhil.experiments.beyond import BeyondGrid, compare, run_beyond
+from modularhil.experiments.beyond import compare, run_beyond
 from modularhil.experiments.beyond_figure import beyond_section, draw_beyond
+from modularhil.experiments.grids import BeyondGrid
 
 SMALL = BeyondGrid(overlap=((1.0, 0.1), (0.8, 0.3)), structures=("all-and",), experts=(1.0,))
 

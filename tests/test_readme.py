@@ -54,3 +54,17 @@ def test_quick_start_block_has_exactly_two_commands():
     assert len(lines) == 2
     assert "modularhil demo" in lines[0] or "modularhil reproduce" in lines[0]
     assert "pytest" in lines[1]
+
+
+def test_method_example(tmp_path, monkeypatch):
+    block = next(b for b in python_blocks() if "method = Method(" in b)
+    printed = run_block(block, tmp_path, monkeypatch)
+    expected = [ln[2:] for ln in block.splitlines() if ln.startswith("# ")]
+    assert printed == expected
+
+
+def test_every_python_block_runs(tmp_path, monkeypatch):
+    for i, block in enumerate(python_blocks()):
+        here = tmp_path / f"block{i}"
+        here.mkdir()
+        run_block(block, here, monkeypatch)

@@ -52,9 +52,11 @@ def run(models, db, spec, person, resume):
         )
 
 
-def test_the_old_log_is_schema_version_1_with_a_stopped_and_a_finished_session():
+def test_the_old_log_is_schema_version_1_with_a_stopped_and_a_finished_session(tmp_path):
     assert OLD.stat().st_size < 200_000
-    con = sqlite3.connect(OLD.resolve().as_uri() + "?mode=ro", uri=True)
+    copy = tmp_path / "old.sqlite"  # a WAL database opened in place leaves -shm files
+    shutil.copyfile(OLD, copy)
+    con = sqlite3.connect(copy)
     try:
         assert con.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone() == (
             "1",

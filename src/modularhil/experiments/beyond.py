@@ -1,7 +1,8 @@
 """Beyond the paper: the evidence-aware option against the paper's best combination.
 
-Over the confidence-overlap grid (1, 0.1) ... (0.6, 0.5), the four structures and
-c_expert in {1, 0.8, 0.6} (N = 10, 3 low modules, Q = 0.32), every trial is played by
+Over :class:`~modularhil.experiments.grids.BeyondGrid` (the confidence-overlap pairs
+(1, 0.1) ... (0.6, 0.5), the four structures and c_expert in {1, 0.8, 0.6}; N = 10,
+3 low modules, Q = 0.32), every trial is played by
 
 - ``paper``: GraphQuery + QUC-WA on the paper's confidences (prior until answered);
 - ``evidence``: GraphQuery + QUC-WA on posterior confidences, with the guard that
@@ -9,24 +10,24 @@ c_expert in {1, 0.8, 0.6} (N = 10, 3 low modules, Q = 0.32), every trial is play
 - ``evidence-voi``: the value-of-information selector + QUC-WA, evidence-aware;
 - ``hybrid``: HybridQuery (each module's proxy by its gate) + QUC-WA, paper's rules.
 
-All three see the same trials (graphs, faults, expert noise). Results are one row
-per (world, method, trial) with the paper's metrics.
+All four see the same trials (graphs, faults, expert noise): each world is one unit
+of :func:`~modularhil.experiments.cells.play_world`, run by
+:func:`~modularhil.pool.run_jobs` like the figures' grids. Results are one row per
+(world, method, trial): the cells' columns and ``method``.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from typing import Any
 
 from modularhil.experiments.cells import play_world
+from modularhil.experiments.grids import BeyondGrid
 from modularhil.method import Method
 from modularhil.pool import run_jobs
-from modularhil.sim.generator import STRUCTURES, WorldSetting
 
-OVERLAP = ((1.0, 0.1), (0.9, 0.2), (0.8, 0.3), (0.7, 0.4), (0.6, 0.5))
-EXPERTS = (1.0, 0.8, 0.6)
 METHODS: dict[str, Method] = {
     "paper": Method("graph", "quc-wa"),
     "evidence": Method("graph", "quc-wa", evidence=True),
@@ -40,24 +41,6 @@ LABELS = {
     "evidence-voi": "ValueOfInformation + QUC-WA, evidence-aware",
     "hybrid": "HybridQuery + QUC-WA (paper's rules)",
 }
-
-
-@dataclass(frozen=True)
-class BeyondGrid:
-    overlap: tuple[tuple[float, float], ...] = OVERLAP
-    structures: tuple[str, ...] = tuple(STRUCTURES)
-    experts: tuple[float, ...] = EXPERTS
-    modules: int = 10
-    low: int = 3
-    query_cost: float = 0.32
-
-    def worlds(self) -> list[WorldSetting]:
-        return [
-            WorldSetting(self.modules, s, ch, cl, self.low, self.query_cost, 0.0, ce)
-            for s in self.structures
-            for ce in self.experts
-            for ch, cl in self.overlap
-        ]
 
 
 def _rows(cols: list[dict[str, list[Any]]]) -> list[dict[str, Any]]:

@@ -6,7 +6,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from modularhil.experiments.beyond import EXPERTS, LABELS, METHODS, OVERLAP, compare
+from modularhil.experiments.beyond import LABELS, METHODS, compare
+from modularhil.experiments.grids import BEYOND_EXPERTS as EXPERTS
+from modularhil.experiments.grids import BEYOND_OVERLAP as OVERLAP
 
 COLOURS = {
     "paper": "#9e3d3d",

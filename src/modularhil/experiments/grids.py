@@ -131,3 +131,30 @@ def cells_for(names: tuple[str, ...] | None = None) -> list[tuple[WorldSetting, 
         for cell in FIGURES[name].cells():
             seen.setdefault(cell, None)
     return list(seen)
+
+
+# ---- the evidence-aware study beyond the paper (experiments/beyond.py) ----------------
+
+BEYOND_OVERLAP = ((1.0, 0.1), (0.9, 0.2), (0.8, 0.3), (0.7, 0.4), (0.6, 0.5))
+BEYOND_EXPERTS = (1.0, 0.8, 0.6)
+
+
+@dataclass(frozen=True)
+class BeyondGrid:
+    """The worlds of the evidence-aware study: the confidence-overlap pairs x the
+    structures x c_expert, at N = 10 with 3 low modules and Q = 0.32."""
+
+    overlap: tuple[tuple[float, float], ...] = BEYOND_OVERLAP
+    structures: tuple[str, ...] = tuple(STRUCTURES)
+    experts: tuple[float, ...] = BEYOND_EXPERTS
+    modules: int = 10
+    low: int = 3
+    query_cost: float = 0.32
+
+    def worlds(self) -> list[WorldSetting]:
+        return [
+            WorldSetting(self.modules, s, ch, cl, self.low, self.query_cost, 0.0, ce)
+            for s in self.structures
+            for ce in self.experts
+            for ch, cl in self.overlap
+        ]

@@ -17,12 +17,12 @@ from typing import Any
 
 import pandas as pd
 
-from modularhil.experiments.beyond import BeyondGrid, run_beyond
+from modularhil.experiments.beyond import run_beyond
 from modularhil.experiments.beyond_figure import beyond_section, draw_beyond
 from modularhil.experiments.checks import build_report
 from modularhil.experiments.claims import TIMING_CELLS
 from modularhil.experiments.figures import Summary, draw_all
-from modularhil.experiments.grids import FIGURE_NAMES, cells_for
+from modularhil.experiments.grids import FIGURE_NAMES, BeyondGrid, cells_for
 from modularhil.experiments.runner import Progress, run_cells
 from modularhil.experiments.store import summarise, write_atomic_csv, write_atomic_parquet
 from modularhil.experiments.timing import repeated_timing
