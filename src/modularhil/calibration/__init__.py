@@ -15,6 +15,7 @@ from modularhil.calibration.dataset import (
     load_calibration,
     parse_rows,
 )
+from modularhil.calibration.intervals import RULES as INTERVAL_RULES
 from modularhil.calibration.intervals import IntervalCalibrator
 from modularhil.calibration.isotonic import IsotonicCalibrator
 from modularhil.calibration.loading import CALIBRATORS, load_calibrator
@@ -29,6 +30,7 @@ from modularhil.calibration.temperature import TemperatureCalibrator
 
 __all__ = [
     "CALIBRATORS",
+    "INTERVAL_RULES",
     "CalibrationDataError",
     "Calibrator",
     "ConformalCalibrator",

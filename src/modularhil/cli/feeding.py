@@ -12,12 +12,19 @@ import typer
 
 from modularhil.cli.common import fail, out, output_file, output_folder
 from modularhil.cli.feeding_common import (
+    check_interval_rule,
     feeding_app,
     load_backends,
     load_confidences,
     need_feeding_extra,
 )
-from modularhil.cli.options import CalibrationOpt, JsonOpt, SeedOpt, WeightsOpt
+from modularhil.cli.options import (
+    CalibrationOpt,
+    IntervalRuleOpt,
+    JsonOpt,
+    SeedOpt,
+    WeightsOpt,
+)
 
 PlatesOpt = Annotated[
     str, typer.Option(help="Comma-separated plates (savory-salad, thanksgiving, mixed-salad, ...).")
@@ -67,9 +74,11 @@ def study(
     ] = None,
     weights: WeightsOpt = None,
     calibration: CalibrationOpt = None,
+    interval_rule: IntervalRuleOpt = "paper",
     as_json: JsonOpt = False,
 ) -> None:
     """The simulated user study: objective metrics per method, Wilcoxon tests, charts."""
+    check_interval_rule(interval_rule)
     need_feeding_extra()
     from modularhil.feeding.analysis.statistics import METRICS, summarise
     from modularhil.feeding.foods import PLATES
@@ -86,10 +95,12 @@ def study(
             heterogeneity=heterogeneity,
             feedback=feedback,
             evidence=evidence,
+            interval_rule=interval_rule,
         )
     except ValueError as e:
         raise fail(str(e)) from None
-    backends, confidences = load_backends(weights), load_confidences(calibration)
+    backends = load_backends(weights)
+    confidences = load_confidences(calibration, interval_rule)
     log = None
     if out_dir is not None:
         output_folder(out_dir, "--out")
@@ -380,6 +391,8 @@ def calibrate(
         build_rows,
         calibration_plates,
         fit_confidences,
+        reading_counts,
+        readings_markdown,
         write_rows,
     )
     from modularhil.feeding.foods import PLATES
@@ -410,7 +423,44 @@ def calibrate(
             f"{m}: {counts.get(m, 0)} instances; I_top {_fmt_interval(top)}, "
             f"I_second {_fmt_interval(second)}"
         )
-    out.print(f"wrote {out_dir}/calibration.csv and {out_dir}/feeding_calibration.json")
+    readings = reading_counts(rows, conf)
+    _print_readings(readings)
+    report = (
+        "# Calibration from the plate world\n\n"
+        f"{plates_per_kind} arrangements of each plate kind, seed {seed}; "
+        f"{len(rows)} rows in calibration.csv.\n\n" + readings_markdown(readings)
+    )
+    (out_dir / "calibration_report.md").write_text(report, encoding="utf-8")
+    out.print(
+        f"wrote {out_dir}/calibration.csv, {out_dir}/feeding_calibration.json and "
+        f"{out_dir}/calibration_report.md"
+    )
+
+
+def _print_readings(counts: dict[str, dict[str, int]]) -> None:
+    """The interval rule's two readings on the calibration instances, as a table."""
+    from rich import box
+    from rich.table import Table
+
+    from modularhil.feeding.calibration_data import reading_rows
+
+    table = Table(
+        title="The interval rule's two readings (calibration instances)",
+        box=box.SIMPLE,
+        pad_edge=False,
+    )
+    heads = ("module", "dir", "n", "beyond", "paper 1", "paper 0", "1-sided 1", "1-sided 0")
+    for h in heads:
+        table.add_column(h, justify="left" if h in ("module", "dir") else "right", no_wrap=True)
+    for r in reading_rows(counts):
+        table.add_row(*r)
+    out.print(table)
+    out.print(
+        "n: calibration instances; beyond: beyond I_top's confident end (above it; below "
+        "it for a lower-is-better score), which the paper's reading gives 0 and the "
+        "one-sided reading 1 (unless inside I_second); 1/0: marked confident / not",
+        highlight=False,
+    )
 
 
 def _given(ctx: typer.Context, name: str) -> bool:
@@ -445,7 +495,11 @@ def _calibrate_from_sessions(
         expected_calibration_error,
         parse_rows,
     )
-    from modularhil.feeding.calibration_data import write_rows
+    from modularhil.feeding.calibration_data import (
+        reading_counts,
+        readings_markdown,
+        write_rows,
+    )
     from modularhil.feeding.confidence import DIRECTIONS
     from modularhil.feeding.modules import MODULES
     from modularhil.feeding.session_labels import (
@@ -517,8 +571,11 @@ def _calibrate_from_sessions(
     report = calibration_report(
         labels, conf, source=str(log), minimum=min_instances, extra=extra or None
     )
+    readings = reading_counts(rows, conf)
+    report += "\n" + readings_markdown(readings)
     (out_dir / "calibration_report.md").write_text(report, encoding="utf-8")
     _print_session_calibration(labels, conf, SELECTION_BIAS)
+    _print_readings(readings)
     out.print(
         f"wrote {out_dir}/feeding_calibration.json, calibration.csv, session_labels.csv, "
         "calibration_report.md" + (", calibrators/" if fitted else ""),

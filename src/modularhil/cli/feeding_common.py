@@ -51,11 +51,23 @@ def load_backends(weights: Path | None) -> Any:
     return Backends(b.food_type, b.box, b.skill, b.params)
 
 
-def load_confidences(path: Path | None) -> Any:
-    """The fitted module calibration (``--calibration``, default: the shipped one)."""
+def check_interval_rule(rule: str) -> str:
+    """``--interval-rule``'s value, or one line naming the readings."""
+    from modularhil.calibration.intervals import RULES
+
+    if rule not in RULES:
+        raise fail(f"unknown --interval-rule {rule!r} (choose from {', '.join(RULES)})")
+    return rule
+
+
+def load_confidences(path: Path | None, rule: str | None = None) -> Any:
+    """The fitted module calibration (``--calibration``, default: the shipped one),
+    read by the interval rule ``rule`` (None: as the file holds it, the paper's)."""
     from modularhil.feeding.confidence import ModuleConfidences
 
+    if rule is not None:
+        check_interval_rule(rule)
     try:
-        return ModuleConfidences.load(path)
+        return ModuleConfidences.load(path, rule=rule)
     except (OSError, ValueError, KeyError) as e:
         raise fail(f"{path}: not a feeding calibration file ({e})") from None

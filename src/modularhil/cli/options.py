@@ -155,3 +155,23 @@ CalibrationOpt = Annotated[
     typer.Option(help="Fitted module calibration (JSON); default: the shipped one."),
 ]
 """The feeding commands' module calibration."""
+
+IntervalRuleOpt = Annotated[
+    str,
+    typer.Option(
+        "--interval-rule",
+        help="The interval rule's reading: paper (0 outside I_top, on either side) or "
+        "one-sided (beyond I_top's confident end counts as confident).",
+    ),
+]
+"""The interval rule's reading of the module calibration (``feeding study``)."""
+SessionIntervalRuleOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--interval-rule",
+        help="The interval rule's reading: paper (0 outside I_top, on either side) or "
+        "one-sided (beyond I_top's confident end counts as confident). Default: paper, "
+        "or with --resume the session's own.",
+    ),
+]
+"""``--interval-rule`` of ``feeding run`` and ``serve`` (kept in the session spec)."""

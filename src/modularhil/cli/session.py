@@ -12,12 +12,18 @@ import typer
 
 from modularhil.cli.common import app, fail, out, output_file
 from modularhil.cli.feeding_common import (
+    check_interval_rule,
     feeding_app,
     load_backends,
     load_confidences,
     need_feeding_extra,
 )
-from modularhil.cli.options import CalibrationOpt, SeedOpt, WeightsOpt
+from modularhil.cli.options import (
+    CalibrationOpt,
+    SeedOpt,
+    SessionIntervalRuleOpt,
+    WeightsOpt,
+)
 
 INTERFACES = ("web", "voice", "terminal")
 
@@ -264,6 +270,7 @@ def run_command(
     backends: str = "offline",
     backends_config: Path | None = None,
     workload: Path | None = None,
+    interval_rule: str | None = None,
 ) -> None:
     """Everything is checked before anything is written: a refused run leaves no file.
 
@@ -280,6 +287,8 @@ def run_command(
     )
     from modularhil.interfaces.sessionlog import SessionLog
 
+    if interval_rule is not None:
+        check_interval_rule(interval_rule)
     config = _backends_config(backends, backends_config)
     if workload is not None:
         from modularhil.workload.loading import load_workload_file
@@ -328,6 +337,7 @@ def run_command(
                 images=str(images.resolve()) if images is not None else None,
                 backends=config.describe() if config is not None else None,
                 workload=str(workload.resolve()) if workload is not None else None,
+                interval_rule=interval_rule or "paper",
             )
         except ValueError as e:
             raise fail(str(e)) from None
@@ -359,6 +369,11 @@ def run_command(
                 raise fail(
                     f"session {resume!r} is {spec.method} on {spec.plate}: drop --plate and "
                     "--method when resuming"
+                )
+            if interval_rule not in (None, spec.interval_rule):
+                raise fail(
+                    f"session {resume!r} reads the calibration by the {spec.interval_rule} "
+                    "interval rule: drop --interval-rule when resuming"
                 )
             left = session_state(log, spec)
             if left == "nothing":
@@ -457,6 +472,7 @@ def feeding_run(
     workload: WorkloadOpt = None,
     weights: WeightsOpt = None,
     calibration: CalibrationOpt = None,
+    interval_rule: SessionIntervalRuleOpt = None,
 ) -> None:
     """A feeding session with a person, on the simulated plate or on photos (--images),
     with the offline models or real ones (--backends real): every event is logged
@@ -486,6 +502,7 @@ def serve(
     workload: WorkloadOpt = None,
     weights: WeightsOpt = None,
     calibration: CalibrationOpt = None,
+    interval_rule: SessionIntervalRuleOpt = None,
 ) -> None:
     """Serve the tablet app and run a feeding session through it (the same as
     'feeding run --interface web')."""

@@ -144,14 +144,89 @@ def write_rows(rows: Sequence[dict[str, Any]], path: str | Path) -> Path:
     return p
 
 
-def fit_confidences(rows: Sequence[dict[str, Any]]) -> ModuleConfidences:
-    """The paper's interval rule, fitted per module on the rows."""
+def fit_confidences(rows: Sequence[dict[str, Any]], rule: str = "paper") -> ModuleConfidences:
+    """The paper's interval rule, fitted per module on the rows (read by ``rule``)."""
     data = parse_rows(rows)
     cals = {}
     for m in MODULES:
         if m not in data:
             raise ValueError(f"the calibration data has no rows for module {m.value!r}")
-        cal = IntervalCalibrator(DIRECTIONS[m]).fit(data[m])
+        cal = IntervalCalibrator(DIRECTIONS[m], rule).fit(data[m])
         cal.module = m.value
         cals[m.value] = cal
     return ModuleConfidences(cals)
+
+
+def reading_counts(
+    rows: Sequence[dict[str, Any]], confidences: ModuleConfidences
+) -> dict[str, dict[str, int]]:
+    """Per module, how the interval rule's two readings mark the calibration instances
+    (their top-choice scores): ``instances``, ``beyond_top`` (on I_top's confident side:
+    above it, below it for M4), and ``paper_confident`` / ``paper_not`` and
+    ``one_sided_confident`` / ``one_sided_not``. The paper's reading gives the
+    instances beyond I_top 0, the one-sided reading 1 (unless inside I_second)."""
+    data = parse_rows(rows)
+    paper, one_sided = confidences.with_rule("paper"), confidences.with_rule("one-sided")
+    out: dict[str, dict[str, int]] = {}
+    for m in MODULES:
+        if m not in data:
+            continue
+        scores = data[m].top
+        p = paper.calibrators[m].transform(scores) > 0.5
+        o = one_sided.calibrators[m].transform(scores) > 0.5
+        n = int(scores.size)
+        out[m.value] = {
+            "instances": n,
+            "beyond_top": int(paper.calibrators[m].beyond_top(scores).sum()),
+            "paper_confident": int(p.sum()),
+            "paper_not": n - int(p.sum()),
+            "one_sided_confident": int(o.sum()),
+            "one_sided_not": n - int(o.sum()),
+        }
+    return out
+
+
+READINGS_HEADER = (
+    "module",
+    "direction",
+    "instances",
+    "beyond I_top",
+    "paper: confident",
+    "paper: not",
+    "one-sided: confident",
+    "one-sided: not",
+)
+
+
+def reading_rows(counts: dict[str, dict[str, int]]) -> list[list[str]]:
+    """:func:`reading_counts` as table rows under :data:`READINGS_HEADER`."""
+    return [
+        [
+            m,
+            DIRECTIONS[FeedingModule(m)],
+            str(c["instances"]),
+            str(c["beyond_top"]),
+            str(c["paper_confident"]),
+            str(c["paper_not"]),
+            str(c["one_sided_confident"]),
+            str(c["one_sided_not"]),
+        ]
+        for m, c in counts.items()
+    ]
+
+
+def readings_markdown(counts: dict[str, dict[str, int]]) -> str:
+    """The two readings' counts as a Markdown section (for calibration_report.md)."""
+    lines = [
+        "## The interval rule's two readings",
+        "",
+        "Calibration instances (top-choice scores) each reading marks confident. "
+        "'beyond I_top': on I_top's confident side (above it; below it for a "
+        "lower-is-better score); the paper's reading gives them 0, the one-sided reading "
+        "1 unless they lie inside I_second (docs/semantics.md#interval-rule).",
+        "",
+        "| " + " | ".join(READINGS_HEADER) + " |",
+        "|" + "|".join("---" for _ in READINGS_HEADER) + "|",
+    ]
+    lines += ["| " + " | ".join(r) + " |" for r in reading_rows(counts)]
+    return "\n".join(lines) + "\n"

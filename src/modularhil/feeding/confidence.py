@@ -5,6 +5,11 @@ in the heterogeneity study, uses c*/c_max for M1-M3 instead. One
 :class:`ModuleConfidences` holds the four fitted calibrators and answers both; it is
 saved as JSON (the fitted intervals are plain numbers), and the package ships one
 fitted on the plate world (see :mod:`modularhil.feeding.calibration_data`).
+
+The interval rule has two readings (:data:`~modularhil.calibration.intervals.RULES`):
+the paper's (the default, and what a file without a ``rule`` holds) and the
+one-sided one; :meth:`ModuleConfidences.with_rule` and ``load(path, rule=...)`` read
+a fitted calibration by either.
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from modularhil.calibration import IntervalCalibrator
+from modularhil.calibration.intervals import check_rule
 from modularhil.feeding.modules import MODULES, FeedingModule
 
 __all__ = ["DIRECTIONS", "MODULES", "SHIPPED", "ModuleConfidences", "variance_score"]
@@ -56,6 +62,18 @@ class ModuleConfidences:
                 )
         self.calibrators = dict(calibrators)
 
+    @property
+    def rule(self) -> str:
+        """The interval rule's reading: ``paper`` or ``one-sided`` (``mixed`` when the
+        modules' calibrators disagree, as only a hand-edited file can make them)."""
+        rules = {self.calibrators[m].rule for m in MODULES}
+        return rules.pop() if len(rules) == 1 else "mixed"
+
+    def with_rule(self, rule: str) -> ModuleConfidences:
+        """The same fit, every module read by ``rule`` (``paper`` or ``one-sided``)."""
+        check_rule(rule)
+        return ModuleConfidences({m.value: self.calibrators[m].with_rule(rule) for m in MODULES})
+
     def binary(self, module: str, score: float) -> float:
         """The paper's calibrated confidence: 0 or 1."""
         return float(self.calibrators[module].transform([score])[0])
@@ -68,7 +86,8 @@ class ModuleConfidences:
         return {m.value: self.calibrators[m].to_dict() for m in MODULES}
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> ModuleConfidences:
+    def from_dict(cls, data: Mapping[str, Any], rule: str | None = None) -> ModuleConfidences:
+        """From :meth:`to_dict`'s form; ``rule`` overrides the file's reading."""
         cals = {}
         for m in MODULES:
             if m not in data:
@@ -77,7 +96,8 @@ class ModuleConfidences:
             cal = IntervalCalibrator.from_params(d["params"], d.get("direction", DIRECTIONS[m]))
             cal.module = m.value
             cals[m.value] = cal
-        return cls(cals)
+        conf = cls(cals)
+        return conf if rule is None else conf.with_rule(rule)
 
     def save(self, path: str | Path) -> Path:
         p = Path(path)
@@ -87,8 +107,11 @@ class ModuleConfidences:
         return p
 
     @classmethod
-    def load(cls, path: str | Path | None = None) -> ModuleConfidences:
-        """A saved calibration; None loads the one shipped with the package."""
+    def load(cls, path: str | Path | None = None, rule: str | None = None) -> ModuleConfidences:
+        """A saved calibration; None loads the one shipped with the package. ``rule``
+        (``paper`` or ``one-sided``) overrides the reading the file holds."""
+        if rule is not None:
+            check_rule(rule)
         if path is None:
             text = resources.files("modularhil").joinpath("data", SHIPPED).read_text()
         else:
@@ -96,7 +119,7 @@ class ModuleConfidences:
             if not p.exists():
                 raise FileNotFoundError(f"{p}: no such calibration file")
             text = p.read_text()
-        return cls.from_dict(json.loads(text))
+        return cls.from_dict(json.loads(text), rule)
 
     def describe(self) -> dict[str, dict[str, Any]]:
         return {m.value: self.calibrators[m].params() for m in MODULES}

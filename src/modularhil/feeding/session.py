@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from modularhil.calibration.intervals import check_rule
 from modularhil.events import Event
 from modularhil.feedback import FeedbackStore
 from modularhil.feeding.block_feedback import BlockFeedback, block_of
@@ -96,6 +97,9 @@ class SessionSpec:
     """The study's feedback store as this session found it (its newest entry's id):
     the session sees its block's corrections up to it, and its own. None: a session
     recorded before stores were kept per study (its own store, rebuilt by the replay)."""
+    interval_rule: str = "paper"
+    """The interval rule's reading the calibration is read by (``paper`` or
+    ``one-sided``); a spec recorded without it is the paper's."""
 
     def __post_init__(self) -> None:
         if not self.id or len(self.id) > 120:
@@ -115,6 +119,7 @@ class SessionSpec:
             )
         if (self.plate_source == "photos") != (self.images is not None):
             raise ValueError("a session on photos names their folder (images), and only then")
+        check_rule(self.interval_rule)
 
     @property
     def policy(self) -> TimeoutPolicy:
@@ -344,6 +349,8 @@ def _play(
     world: BiteWorld | None,
     listener: Callable[[int, Event], None] | None,
 ) -> list[dict[str, Any]]:
+    if confidences.rule != spec.interval_rule:
+        confidences = confidences.with_rule(spec.interval_rule)
     store: FeedbackStore | BlockFeedback | None = None
     if spec.feedback and spec.feedback_horizon is not None:
         store = BlockFeedback(

@@ -26,6 +26,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from modularhil.calibration.intervals import check_rule
 from modularhil.events import Event
 from modularhil.feedback import FeedbackStore
 from modularhil.feeding.belief import ChainEvidence
@@ -81,6 +82,10 @@ class StudyConfig:
     items_per_food: tuple[int, int] = (2, 4)
     evidence: bool = False
     """The evidence-aware option (beyond the paper) for every method that queries."""
+    interval_rule: str = "paper"
+    """The interval rule's reading (``paper`` or ``one-sided``,
+    :data:`~modularhil.calibration.intervals.RULES`): :func:`run_study` reads the
+    given calibration by it."""
 
     def __post_init__(self) -> None:
         if not self.plates:
@@ -101,6 +106,7 @@ class StudyConfig:
             raise ValueError("need at least one participant")
         if self.bites_per_plate < 1 or self.attempts_per_bite < 1:
             raise ValueError("bites_per_plate and attempts_per_bite must be >= 1")
+        check_rule(self.interval_rule)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -309,10 +315,14 @@ def run_study(
 ) -> StudyResult:
     """Run the simulated study; every event goes to ``log`` as it happens. Feedback
     stores live under ``workdir`` (a temporary directory if None)."""
+    if confidences.rule != config.interval_rule:
+        confidences = confidences.with_rule(config.interval_rule)
     profiles = sample_profiles(config.participants, config.seed)
     result = StudyResult(config, profiles)
     total = config.participants * len(config.methods) * len(config.plates)
     study_id = f"sim-seed{config.seed}{'-hetero' if config.heterogeneity else ''}"
+    if config.interval_rule != "paper":
+        study_id += f"-{config.interval_rule}"
     # one memo for the whole study: every method sees the same plates
     cached = CachedBackends(backends)
     shared = Backends(cached, cached, cached, cached)
