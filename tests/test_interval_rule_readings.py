@@ -278,3 +278,35 @@ def test_the_session_spec_keeps_the_rule_and_an_old_spec_is_the_papers():
     old = {k: v for k, v in spec.to_dict().items() if k != "interval_rule"}
     assert SessionSpec.from_dict(old).interval_rule == "paper"
     assert StudyConfig().to_dict()["interval_rule"] == "paper"
+
+
+def test_calibrate_saves_the_reading_it_is_given(tmp_path):
+    r = CliRunner().invoke(
+        app,
+        [
+            *("feeding", "calibrate", "--plates-per-kind", "2"),
+            *("--interval-rule", "one-sided", "--out", str(tmp_path / "cal")),
+        ],
+    )
+    assert r.exit_code == 0, r.output
+    saved = json.loads((tmp_path / "cal" / "feeding_calibration.json").read_text())
+    assert {m: d["params"].get("rule") for m, d in saved.items()} == dict.fromkeys(
+        saved, "one-sided"
+    )
+    assert ModuleConfidences.load(tmp_path / "cal" / "feeding_calibration.json").rule == (
+        "one-sided"
+    )
+    r = CliRunner().invoke(
+        app, ["feeding", "calibrate", "--interval-rule", "both", "--out", str(tmp_path / "x")]
+    )
+    assert r.exit_code != 0 and "unknown --interval-rule 'both'" in r.output
+    assert not (tmp_path / "x").exists()
+
+
+def test_ros_feeding_takes_the_reading_and_refuses_a_bad_one():
+    r = CliRunner().invoke(app, ["ros", "feeding", "--help"])
+    assert r.exit_code == 0 and "--interval-rule" in r.output
+    r = CliRunner().invoke(
+        app, ["ros", "feeding", "--plate", "savory-salad", "--interval-rule", "both"]
+    )
+    assert r.exit_code != 0 and "unknown --interval-rule 'both'" in r.output

@@ -80,9 +80,15 @@ def study(
     """The simulated user study: objective metrics per method, Wilcoxon tests, charts."""
     check_interval_rule(interval_rule)
     need_feeding_extra()
-    from modularhil.feeding.analysis.statistics import METRICS, summarise
+    from modularhil.feeding.analysis.statistics import METRICS
     from modularhil.feeding.foods import PLATES
-    from modularhil.feeding.study import METHOD_LABELS, METHODS, StudyConfig, run_study
+    from modularhil.feeding.study import (
+        METHOD_LABELS,
+        METHODS,
+        StudyConfig,
+        run_study,
+        study_summary,
+    )
     from modularhil.interfaces.sessionlog import SessionLog
     from modularhil.sqlitefiles import remove_database
 
@@ -125,9 +131,7 @@ def study(
         if log is not None:
             log.close()
     rows = [r.__dict__ for r in result.rows]
-    summary = summarise(rows, methods=list(config.methods))
-    summary["config"] = config.to_dict()
-    summary["participants"] = [p.to_dict() for p in result.profiles]
+    summary = study_summary(result)
     if out_dir is not None:
         _write_outputs(out_dir, summary, rows, config.methods, METRICS, METHOD_LABELS)
     if as_json:
@@ -368,10 +372,13 @@ def calibrate(
             "e.g. always, whose questions the confidences did not choose.",
         ),
     ] = None,
+    interval_rule: IntervalRuleOpt = "paper",
 ) -> None:
     """Build the four calibration datasets from the plate world and fit the paper's
-    interval rule: writes calibration.csv and feeding_calibration.json. With
-    --from-sessions, the datasets come from a session log's answered questions."""
+    interval rule (saved with the reading --interval-rule names): writes
+    calibration.csv and feeding_calibration.json. With --from-sessions, the datasets
+    come from a session log's answered questions."""
+    check_interval_rule(interval_rule)
     need_feeding_extra()
     given = {name for name in (*SESSION_ONLY, *PLATE_ONLY) if _given(ctx, name)}
     if from_sessions is not None:
@@ -380,7 +387,9 @@ def calibrate(
             raise fail(
                 f"--{wrong[0].replace('_', '-')} applies to the plate world, not to --from-sessions"
             )
-        _calibrate_from_sessions(out_dir, from_sessions, min_instances, calibrator, methods)
+        _calibrate_from_sessions(
+            out_dir, from_sessions, min_instances, calibrator, methods, interval_rule
+        )
         return
     wrong = sorted(given & set(SESSION_ONLY))
     if wrong:
@@ -410,7 +419,7 @@ def calibrate(
             progress=lambda n: bar.update(task, completed=n),
         )
     write_rows(rows, out_dir / "calibration.csv")
-    conf = fit_confidences(rows)
+    conf = fit_confidences(rows, rule=interval_rule)
     conf.save(out_dir / "feeding_calibration.json")
     counts: dict[str, int] = {}
     for r in rows:
@@ -485,7 +494,12 @@ def _check_out_dir(path: Path) -> None:
 
 
 def _calibrate_from_sessions(
-    out_dir: Path, log: Path, min_instances: int, calibrator: str, methods: str | None
+    out_dir: Path,
+    log: Path,
+    min_instances: int,
+    calibrator: str,
+    methods: str | None,
+    interval_rule: str = "paper",
 ) -> None:
     """``feeding calibrate --from-sessions``: labels from the log, the interval rule per
     module (and ``calibrator`` beside it), the report with the selection bias."""
@@ -535,7 +549,7 @@ def _calibrate_from_sessions(
             "the answer; the interval rule needs at least one"
         )
     try:
-        conf = fit_session_confidences(labels)
+        conf = fit_session_confidences(labels, rule=interval_rule)
     except ValueError as e:
         raise fail(f"{log}: cannot fit the interval rule ({e})") from None
     rows = labels.rows()

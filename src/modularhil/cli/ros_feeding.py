@@ -9,8 +9,8 @@ from typing import Annotated, Any
 import typer
 
 from modularhil.cli.common import fail, out
-from modularhil.cli.feeding_common import need_feeding_extra
-from modularhil.cli.options import CalibrationOpt, SeedOpt, WeightsOpt
+from modularhil.cli.feeding_common import check_interval_rule, need_feeding_extra
+from modularhil.cli.options import CalibrationOpt, SeedOpt, SessionIntervalRuleOpt, WeightsOpt
 from modularhil.cli.ros_common import need_ros, ros_app
 from modularhil.cli.session import (
     AttemptsOpt,
@@ -93,11 +93,14 @@ def ros_feeding(
     workload: WorkloadOpt = None,
     weights: WeightsOpt = None,
     calibration: CalibrationOpt = None,
+    interval_rule: SessionIntervalRuleOpt = None,
 ) -> None:
     """A feeding session on a ROS robot: the same loop, log, resume and timeouts as
     'feeding run', on the camera's latest frame (a fresh one after every attempt),
     with each attempt sent to the arm on /modularhil/execute. Any message on
     /modularhil/abort stops it at once; --resume goes on."""
+    if interval_rule is not None:
+        check_interval_rule(interval_rule)  # before the ROS check: a typo is one line anywhere
     need_feeding_extra()
     need_ros()
     if plate_source not in PLATE_SOURCES:
@@ -144,6 +147,7 @@ def ros_feeding(
         workload=workload,
         weights=weights,
         calibration=calibration,
+        interval_rule=interval_rule,
         plate_source=plate_source,
         deployment=deployment,
     )

@@ -37,8 +37,8 @@ from modularhil.feeding.confidence import (
     ModuleConfidences,
     variance_score,
 )
-from modularhil.feeding.execution import parameters_ok
-from modularhil.feeding.foods import FOODS, PLATES
+from modularhil.feeding.execution import parameters_ok, right_skill
+from modularhil.feeding.foods import PLATES
 from modularhil.feeding.modules import FeedingModule
 from modularhil.feeding.pipeline import Backends, crop, crop_box
 from modularhil.feeding.plate import Plate, generate_plate
@@ -118,7 +118,7 @@ def build_rows(
                 if not ok or item is None:
                     continue
                 c = crop(plate.image, det.box)
-                skill = FOODS[food].skill
+                skill = right_skill(plate, item)
                 ranked3 = backends.skills.choose(food, c)
                 label_rows(FeedingModule.SKILL, f"{inst}-{food}-{j}", ranked3, skill, 3)
                 x1, y1, _, _ = crop_box(det.box, plate.image.shape)

@@ -34,9 +34,15 @@ class AttemptResult:
     item: int | None
 
 
+def right_skill(plate: Plate, item: Item) -> str:
+    """The skill that acquires ``item`` as it lies on ``plate`` (the truth that the
+    execution model, the simulated participants and the training labels share)."""
+    return FOODS[item.food].skill
+
+
 def correct_parameters(plate: Plate, item: Item, skill: str | None = None) -> Params:
-    """The reference parameters for ``item`` with ``skill`` (default: its food's skill)."""
-    skill = skill or FOODS[item.food].skill
+    """The reference parameters for ``item`` with ``skill`` (default: its right skill)."""
+    skill = skill or right_skill(plate, item)
     x, y = item.center
     a = item.axes[0]
     if skill == "skewer":
@@ -88,7 +94,7 @@ def execute_attempt(
         return AttemptResult(False, "the box holds no food item", None)
     if item.food != intended_food:
         return AttemptResult(False, f"the box holds {item.food}, not {intended_food}", item.index)
-    if skill != FOODS[item.food].skill:
+    if skill != right_skill(plate, item):
         return AttemptResult(False, f"{skill} does not work for {item.food}", item.index)
     if not parameters_ok(plate, item, skill, params):
         return AttemptResult(False, "the skill parameters miss the item", item.index)

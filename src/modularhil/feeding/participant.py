@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from modularhil.feeding.execution import correct_parameters
+from modularhil.feeding.execution import correct_parameters, right_skill
 from modularhil.feeding.foods import FOODS, SKILLS
 from modularhil.feeding.modules import FeedingModule
 from modularhil.feeding.plate import Item, Plate
@@ -133,8 +133,11 @@ class SimulatedParticipant:
     def _skill(self, query: Query) -> dict[str, Any]:
         parent = dict(query.inputs[FeedingModule.BOUNDING_BOX])
         item = self._item_in_current_box(parent)
-        food = item.food if item is not None else parent.get("food")
-        right = FOODS[food].skill if food in FOODS else "skewer"
+        food = parent.get("food")
+        if item is not None:
+            right = right_skill(self.plate, item)
+        else:
+            right = FOODS[food].skill if food in FOODS else "skewer"
         return {**parent, "skill": self._maybe_wrong(right, list(SKILLS)), "ranked": []}
 
     def _skill_parameters(self, query: Query) -> dict[str, Any]:

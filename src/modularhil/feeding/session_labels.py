@@ -452,12 +452,13 @@ def read_session_labels(path: str | Path, methods: Sequence[str] | None = None) 
 
 
 # -- fitting and the report ---------------------------------------------------------------
-def fit_session_confidences(labels: SessionLabels) -> ModuleConfidences:
+def fit_session_confidences(labels: SessionLabels, rule: str = "paper") -> ModuleConfidences:
     """The interval rule per module on the labels, fitted exactly as
-    :func:`~modularhil.feeding.calibration_data.fit_confidences` fits plate-world rows."""
+    :func:`~modularhil.feeding.calibration_data.fit_confidences` fits plate-world rows
+    (``rule``: the interval rule's reading the calibration is saved with)."""
     from modularhil.feeding.calibration_data import fit_confidences
 
-    return fit_confidences(labels.rows())
+    return fit_confidences(labels.rows(), rule=rule)
 
 
 SELECTION_BIAS = (

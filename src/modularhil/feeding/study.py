@@ -304,6 +304,18 @@ def play_plate(
     return out
 
 
+def study_summary(result: StudyResult) -> dict[str, Any]:
+    """The study's summary (``feeding study --json``, ``summary.json``): per-method
+    metrics, the Wilcoxon tests, the config and the participants."""
+    from modularhil.feeding.analysis.statistics import summarise
+
+    rows = [asdict(r) for r in result.rows]
+    summary = summarise(rows, methods=list(result.config.methods))
+    summary["config"] = result.config.to_dict()
+    summary["participants"] = [p.to_dict() for p in result.profiles]
+    return summary
+
+
 def run_study(
     config: StudyConfig,
     backends: Backends,

@@ -41,7 +41,7 @@ from modularhil.feeding.backends.offline import (
     softmax_arrays,
     standardiser,
 )
-from modularhil.feeding.execution import correct_parameters
+from modularhil.feeding.execution import correct_parameters, right_skill
 from modularhil.feeding.foods import FOODS, PLATES, SKILLS
 from modularhil.feeding.plate import Plate, generate_plate
 
@@ -239,7 +239,7 @@ def collect(plate: Plate, data: Data, config: TrainConfig, rng: np.random.Genera
     for item in plate.visible_items():
         if item.visible < ft.MIN_PIXELS:
             continue
-        skill = FOODS[item.food].skill
+        skill = right_skill(plate, item)
         px1, py1, px2, py2 = correct_parameters(plate, item, skill)
         boxes = [item.bbox] + [_jitter(item.bbox, rng, size) for _ in range(config.jitter_boxes)]
         for x1, y1, x2, y2 in boxes:
