@@ -11,6 +11,22 @@ queryable modules), so the view has N - 1 modules. The reference is timed on a f
 calls only (GraphQuery's takes a fraction of a second per call at N = 100). MIP's
 reference is the brute-force one, and MIP's own time is the SCIP solve (two solves per
 call); MIP is excluded from the 50 µs target (docs/semantics.md#reference-timings-and-targets).
+
+Small graphs (the common case on robots): a second table times ConfidenceQuery,
+BruteForce and BinaryTreeQuery at N = 3 and N = 10 against a plain Python loop over the
+modules, in the same run (batches of the two interleaved, so both see the same machine
+load), target at most LOOP_RATIO times the loop; and topo, confidence, brute-force,
+binary-tree and graph at N = 100, target at most SMALL_TARGET_US per call. The loops
+(``loop_*`` below) take the view's numbers as Python lists, converted once before
+timing (the selector's own ``tolist()`` calls are part of its time), and compute the
+same objective in the obvious way: ``range`` loops with ``append``, two passes for the
+choice (the smallest score among the modules not asked, then the first module within
+TIE_TOL of it). BruteForce's loop takes one pass for the AND product P and the OR
+uncertainty sum S and scores module i as q_i + (1 - P ce_i / c_i) + S (AND) or
+q_i + (1 - P) + S - (1 - c_i) + (1 - ce_i) (OR); BinaryTreeQuery's scores
+q_i + 1 - P / c_i with P the product of all confidences. Both divide by c_i, which the
+benchmark's view allows (no zero confidence, no underflow); the loop's choice is
+checked against the selector's.
 """
 
 from __future__ import annotations
@@ -29,10 +45,12 @@ ROOT = Path(__file__).resolve().parents[1]
 # standard library's ``selectors`` module; the repository root gives ``tests``.
 sys.path[0] = str(ROOT)
 
+import math  # noqa: E402
+
 import networkx as nx  # noqa: E402
 import numpy as np  # noqa: E402
 
-from modularhil.selectors import make_selector  # noqa: E402
+from modularhil.selectors import TIE_TOL, make_selector  # noqa: E402
 from modularhil.view import SelectionView  # noqa: E402
 from tests.reference_selectors import REFERENCES  # noqa: E402
 
@@ -46,6 +64,11 @@ BATCH = 20  # our selectors are timed in batches of this many calls
 MIP_CALLS = 40  # SCIP takes milliseconds a call
 REFERENCE_BUDGET_S = 0.25  # per (selector, N): calls until this is spent, 3 to 200
 REFERENCE_MIN_CALLS, REFERENCE_MAX_CALLS = 3, 200
+LOOP_SIZES = (3, 10)  # N (counting the state) where selectors are held to the plain loop
+LOOP_RATIO = 1.5  # target: selector time <= LOOP_RATIO x the plain loop's
+SMALL_TARGET_N, SMALL_TARGET_US = 100, 10.0
+SMALL_TARGET_NAMES = ("topo", "confidence", "brute-force", "binary-tree", "graph")
+LOOP_BATCHES = 400  # interleaved batches of BATCH calls of the selector and of its loop
 
 
 def paper_view(n_total: int, seed: int = 0) -> SelectionView:
@@ -91,6 +114,153 @@ def time_reference(
     return statistics.median(per_call), calls
 
 
+# --------------------------------------------------------------------------------------
+# Plain Python loops over the modules (the small-graph yardstick; see the docstring)
+# --------------------------------------------------------------------------------------
+
+Lists = tuple[list[float], list[float], list[bool], list[bool], list[float]]
+
+
+def earliest_best(scores: list[float], asked: list[bool]) -> int | None:
+    """The first module not asked whose score is within TIE_TOL of the smallest."""
+    best = math.inf
+    for i in range(len(scores)):
+        if not asked[i] and scores[i] < best:
+            best = scores[i]
+    for i in range(len(scores)):
+        if not asked[i] and scores[i] <= best + TIE_TOL:
+            return i
+    return None
+
+
+def loop_confidence(
+    c: list[float], q: list[float], g: list[bool], a: list[bool], ce: list[float]
+) -> int | None:
+    """ConfidenceQuery: the lowest confidence among the modules not asked."""
+    return earliest_best(c, a)
+
+
+def loop_brute_force(
+    c: list[float], q: list[float], g: list[bool], a: list[bool], ce: list[float]
+) -> int | None:
+    """BruteForce: q_i + P3 with i answered, from the AND product and the OR sum."""
+    p = 1.0
+    s = 0.0
+    for i in range(len(c)):
+        if g[i]:
+            p *= c[i]
+        else:
+            s += 1.0 - c[i]
+    scores = []
+    for i in range(len(c)):
+        if g[i]:
+            scores.append(q[i] + (1.0 - p * ce[i] / c[i]) + s)
+        else:
+            scores.append(q[i] + (1.0 - p) + s - (1.0 - c[i]) + (1.0 - ce[i]))
+    return earliest_best(scores, a)
+
+
+def loop_binary_tree(
+    c: list[float], q: list[float], g: list[bool], a: list[bool], ce: list[float]
+) -> int | None:
+    """BinaryTreeQuery: q_i + 1 - prod_{j != i} c_j, as P / c_i."""
+    p = 1.0
+    for x in c:
+        p *= x
+    scores = []
+    for i in range(len(c)):
+        scores.append(q[i] + 1.0 - p / c[i])
+    return earliest_best(scores, a)
+
+
+LOOPS: dict[str, Callable[..., int | None]] = {
+    "confidence": loop_confidence,
+    "brute-force": loop_brute_force,
+    "binary-tree": loop_binary_tree,
+}
+
+
+def as_lists(view: SelectionView) -> Lists:
+    return (
+        view.confidence.tolist(),
+        view.cost.tolist(),
+        view.is_and.tolist(),
+        view.asked.tolist(),
+        view.expert_confidence.tolist(),
+    )
+
+
+def time_against_loop(
+    select: Callable[[SelectionView], int | None],
+    loop: Callable[..., int | None],
+    view: SelectionView,
+    batches: int,
+) -> tuple[float, float]:
+    """Median per-call µs of ``select(view)`` and of ``loop(*lists)``, over interleaved
+    batches of BATCH calls each (after a short warm-up of both)."""
+    lists = as_lists(view)
+    for _ in range(50):
+        select(view)
+        loop(*lists)
+    ours, plain = [], []
+    for _ in range(batches):
+        start = time.perf_counter_ns()
+        for _ in range(BATCH):
+            select(view)
+        middle = time.perf_counter_ns()
+        for _ in range(BATCH):
+            loop(*lists)
+        end = time.perf_counter_ns()
+        ours.append((middle - start) / BATCH / 1e3)
+        plain.append((end - middle) / BATCH / 1e3)
+    return statistics.median(ours), statistics.median(plain)
+
+
+def small_graph_table(batches: int) -> tuple[bool, list[tuple[str, int, object, object]]]:
+    """Print the small-graph table; whether every row passes, and any choice mismatch."""
+    print(
+        f"Small graphs: selector vs a plain Python loop over the modules (target <= "
+        f"{LOOP_RATIO}x the loop at N in {LOOP_SIZES}), and <= {SMALL_TARGET_US:.0f} µs at "
+        f"N = {SMALL_TARGET_N}"
+    )
+    print(f"median of {batches} interleaved batches of {BATCH} calls each")
+    header = (
+        f"{'selector':<12} {'N':>4} {'µs/call':>9} {'loop µs/call':>13} {'ratio':>6} "
+        f"{'target':>12}  result"
+    )
+    print(header)
+    print("-" * len(header))
+    all_pass = True
+    mismatches: list[tuple[str, int, object, object]] = []
+    for name, loop in LOOPS.items():
+        selector = make_selector(name)
+        for n_total in LOOP_SIZES:
+            view = paper_view(n_total)
+            got, want = selector.select(view), loop(*as_lists(view))
+            if got != want:
+                mismatches.append((name, n_total, got, want))
+            ours, plain = time_against_loop(selector.select, loop, view, batches)
+            ok = ours <= LOOP_RATIO * plain
+            all_pass &= ok
+            print(
+                f"{name:<12} {n_total:>4} {ours:>9.2f} {plain:>13.2f} {ours / plain:>6.2f} "
+                f"{f'<= {LOOP_RATIO}x':>12}  {'PASS' if ok else 'FAIL'}"
+            )
+    for name in SMALL_TARGET_NAMES:
+        selector = make_selector(name)
+        ours = time_ours(selector.select, paper_view(SMALL_TARGET_N), batches * BATCH)
+        ok = ours <= SMALL_TARGET_US
+        all_pass &= ok
+        print(
+            f"{name:<12} {SMALL_TARGET_N:>4} {ours:>9.2f} {'-':>13} {'-':>6} "
+            f"{f'<= {SMALL_TARGET_US:.0f} µs':>12}  {'PASS' if ok else 'FAIL'}"
+        )
+    print(f"  small-graph targets: {'PASS' if all_pass else 'FAIL'}")
+    if mismatches:
+        print(f"  MISMATCH between a selector and its plain loop: {mismatches}")
+    return all_pass and not mismatches, mismatches
+
+
 def fmt_us(us: float) -> str:
     return f"{us:.2f}" if us < 100 else f"{us:,.0f}"
 
@@ -106,10 +276,24 @@ def main(argv: list[str] | None = None) -> int:
         default=DEFAULT_SIZES,
         help="comma-separated N values (N counts the state: N - 1 modules); each >= 2",
     )
+    parser.add_argument(
+        "--loop-batches",
+        type=int,
+        default=LOOP_BATCHES,
+        help="interleaved batches per cell of the small-graph table",
+    )
+    parser.add_argument(
+        "--small-only", action="store_true", help="print only the small-graph table"
+    )
     args = parser.parse_args(argv)
     sizes: tuple[int, ...] = args.sizes
     if any(n < 2 for n in sizes):
         parser.error("every N must be >= 2 (N counts the state)")
+
+    small_ok, _ = small_graph_table(args.loop_batches)
+    print()
+    if args.small_only:
+        return 0 if small_ok else 1
 
     print("Module selectors: our fast implementation vs the straightforward reference")
     print(
@@ -187,7 +371,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  MISMATCH between ours and the reference: {mismatches}")
     else:
         print("  every selection equals the reference's")
-    return 0 if all_pass and not mismatches else 1
+    return 0 if all_pass and not mismatches and small_ok else 1
 
 
 if __name__ == "__main__":

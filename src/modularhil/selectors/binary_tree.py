@@ -17,6 +17,7 @@ import numpy as np
 
 from modularhil.selectors.base import FloatArray, ModuleSelector, earliest_min, masked
 from modularhil.selectors.closed_forms import SAFE_PRODUCT, product_excluding_each
+from modularhil.selectors.small import SMALL_N, binary_tree_scores, earliest_min_list
 from modularhil.view import SelectionView
 
 
@@ -24,7 +25,8 @@ def binary_tree_path_costs(view: SelectionView) -> FloatArray:
     """Cost of the root-to-leaf path that queries module i, for every i.
 
     prod_{j != i} c_j is P / c_i with P the product in log space; zeros or an
-    underflowing P take the exact per-term path.
+    underflowing P take the exact per-term path. (``sim/batched.py`` repeats this
+    arithmetic row by row and is tested to match it bit for bit.)
     """
     c = view.confidence
     if c.min() > 0.0:
@@ -43,10 +45,17 @@ class BinaryTreeQuery(ModuleSelector):
     name = "binary-tree"
 
     def select(self, view: SelectionView) -> int | None:
-        cand = view.candidates
-        if not cand.any():
+        if len(view.names) < SMALL_N:
+            asked = view.asked.tolist()
+            scores = binary_tree_scores(view.confidence.tolist(), view.cost.tolist(), asked)
+            return earliest_min_list(scores, asked)
+        return self.select_vectorised(view)
+
+    def select_vectorised(self, view: SelectionView) -> int | None:
+        """The numpy path, for any size (``select`` takes it from SMALL_N modules)."""
+        if not view.names:
             return None
-        return earliest_min(binary_tree_path_costs(view), cand)
+        return earliest_min(binary_tree_path_costs(view), view.candidates)
 
     def objective(self, view: SelectionView) -> FloatArray:
         return masked(binary_tree_path_costs(view), view.candidates)

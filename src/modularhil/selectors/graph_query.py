@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from modularhil.selectors.base import TIE_TOL, FloatArray, ModuleSelector, earliest_min, masked
+from modularhil.selectors.small import SMALL_N, graph_first_query
 from modularhil.view import SelectionView
 
 
@@ -50,6 +51,18 @@ class GraphQuery(ModuleSelector):
         self.forced = bool(forced)
 
     def select(self, view: SelectionView) -> int | None:
+        if len(view.names) < SMALL_N:
+            return graph_first_query(
+                view.confidence.tolist(),
+                view.cost.tolist(),
+                view.asked.tolist(),
+                self.eps,
+                self.forced,
+            )
+        return self.select_vectorised(view)
+
+    def select_vectorised(self, view: SelectionView) -> int | None:
+        """The numpy path, for any size (``select`` takes it from SMALL_N modules)."""
         return first_query(1.0 - view.confidence, self.eps * view.cost, view, self.forced)
 
     def objective(self, view: SelectionView) -> FloatArray:
