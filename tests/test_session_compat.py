@@ -1,7 +1,9 @@
 """On-disk compatibility: a session log written by the code before the architecture
 refactor (tests/data/old_sessions.sqlite, made by tests/data/make_old_session_db.py)
-still resumes, replaying its logged answers, and the study report reads it; a log
-of a newer schema version is refused with one clear error, and left as it was."""
+still opens (migrated to the current schema), its finished session is not played
+again and the study report reads it; its stopped session, recorded on plate world 1,
+is refused a resume in one line (its replay could not match the new plate world); a
+log of a newer schema version is refused with one clear error, and left as it was."""
 
 from __future__ import annotations
 
@@ -19,7 +21,14 @@ from modularhil.feeding.analysis.report import ReportError, study_report
 from modularhil.feeding.backends.offline import load_offline_backends
 from modularhil.feeding.confidence import ModuleConfidences
 from modularhil.feeding.pipeline import Backends
-from modularhil.feeding.session import load_spec, run_session, session_state
+from modularhil.feeding.session import (
+    PLATE_WORLD,
+    ResumeError,
+    SessionSpec,
+    load_spec,
+    run_session,
+    session_state,
+)
 from modularhil.interfaces.sessionlog import SCHEMA_VERSION, SchemaVersionError, SessionLog
 
 OLD = Path(__file__).parent / "data" / "old_sessions.sqlite"
@@ -71,45 +80,31 @@ def test_the_old_log_is_schema_version_1_with_a_stopped_and_a_finished_session(t
     assert [q for (q,) in kept][-1] == "b2-q3"  # kept, but the robot never used it
 
 
-def test_the_stopped_session_resumes_replaying_its_logged_answers(models, old, tmp_path):
+def test_the_stopped_session_is_not_replayed_on_a_new_plate_world(models, old):
+    """The old session was recorded on plate world 1 (the static plate and the models
+    trained on it): its replay cannot match, so a resume refuses at once, in one clear
+    line, and leaves the log exactly as it was."""
     with SessionLog(old) as log:
         spec = load_spec(log, STOPPED)
-        logged = trace(log, STOPPED)
-        kept = [
-            (q, json.loads(a))
-            for q, a in log.db.execute(
-                "SELECT question, answer FROM received_answers WHERE session = ? ORDER BY at",
-                (STOPPED,),
-            )
-        ]
-        assert session_state(log, spec) == "bites"
+        assert spec.plate_world == 1 and session_state(log, spec) == "bites"
+        before = (trace(log, STOPPED), log.session(STOPPED), log.session_bites(STOPPED))
     person = ScriptedPerson(spec)
-    result = run(models, old, spec, person, resume=True)
-    # every logged event was replayed, and no question answered before was asked again
-    assert result.replayed_events == len(logged) == 18
-    assert person.asked[0] == "b2-q4" and not {q for q, _ in kept} & set(person.asked)
-    assert len(result.bites) == 5 and person.forms == 1
-    # the log now equals that of the same session run from the start by this code
-    fresh = tmp_path / "fresh.sqlite"
-    reference = ScriptedPerson(spec)
-    run(models, fresh, spec, reference, resume=False)
-    with SessionLog(old) as log, SessionLog(fresh) as ref:
-        now = trace(log, STOPPED)
-        assert now[: len(logged)] == logged
-        assert now == trace(ref, STOPPED)
-        assert log.session_bites(STOPPED) == ref.session_bites(STOPPED)
-        assert log.session(STOPPED)["status"] == "completed"
-        # the logged answers are the ones the replay gave back (the kept one included)
-        answers = [
-            json.loads(a)
-            for (a,) in log.db.execute(
-                "SELECT json_extract(data, '$.answer') FROM events WHERE session = ? AND kind = "
-                "'query' ORDER BY seq",
-                (STOPPED,),
-            )
-        ]
-        assert answers[: len(kept)] == [a for _, a in kept]
-    assert reference.asked[len(kept) :] == person.asked
+    with pytest.raises(ResumeError, match="recorded with plate world 1; this version has"):
+        run(models, old, spec, person, resume=True)
+    assert person.asked == []
+    r = CliRunner().invoke(app, ["feeding", "run", "--resume", STOPPED, "--db", str(old)])
+    assert r.exit_code != 0 and "recorded with plate world 1" in r.output, r.output
+    assert "Traceback" not in r.output
+    with SessionLog(old) as log:
+        assert (trace(log, STOPPED), log.session(STOPPED), log.session_bites(STOPPED)) == before
+
+
+def test_a_new_spec_is_on_the_current_plate_world_and_an_unknown_one_is_refused():
+    spec = SessionSpec("s", "P1", "savory-salad", "ours")
+    assert spec.plate_world == PLATE_WORLD
+    assert SessionSpec.from_dict(spec.to_dict()).plate_world == PLATE_WORLD
+    with pytest.raises(ValueError, match="plate world 9 is not one this version knows"):
+        SessionSpec("s", "P1", "savory-salad", "ours", plate_world=9)
 
 
 def test_the_finished_session_is_not_played_again(models, old):
@@ -137,12 +132,6 @@ def test_the_study_report_reads_the_old_log(models, old, tmp_path):
     )
     assert r.exit_code == 0, r.output
     assert json.loads(r.output)["groups"]["sessions"]["bites"] == 5
-    # once resumed, the stopped session's bites count too
-    with SessionLog(old) as log:
-        spec = load_spec(log, STOPPED)
-    run(models, old, spec, ScriptedPerson(spec), resume=True)
-    (group,) = study_report(old, tmp_path / "again")["groups"].values()
-    assert group["bites"] == 10 and group["incomplete_sessions"] == 0
 
 
 def newer(db: Path) -> Path:

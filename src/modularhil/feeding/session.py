@@ -63,6 +63,12 @@ __all__ = [
 ]
 
 
+PLATE_WORLD = 2
+"""The simulated plate world's version, with the offline models trained on it: 1 the
+static plate of the first releases (a spec recorded without ``plate_world``), 2 the
+shaded plate that changes after every attempt, with item-dependent skills."""
+
+
 @dataclass(frozen=True)
 class SessionSpec:
     """Everything that defines a session (stored in the log, read back on resume)."""
@@ -100,6 +106,9 @@ class SessionSpec:
     interval_rule: str = "paper"
     """The interval rule's reading the calibration is read by (``paper`` or
     ``one-sided``); a spec recorded without it is the paper's."""
+    plate_world: int = PLATE_WORLD
+    """The plate world (and offline models) the session was recorded with
+    (:data:`PLATE_WORLD`; a spec recorded without it: 1)."""
 
     def __post_init__(self) -> None:
         if not self.id or len(self.id) > 120:
@@ -120,6 +129,12 @@ class SessionSpec:
         if (self.plate_source == "photos") != (self.images is not None):
             raise ValueError("a session on photos names their folder (images), and only then")
         check_rule(self.interval_rule)
+        if isinstance(self.plate_world, bool) or not isinstance(self.plate_world, int):
+            raise ValueError(f"plate_world must be an integer, got {self.plate_world!r}")
+        if not 1 <= self.plate_world <= PLATE_WORLD:
+            raise ValueError(
+                f"plate world {self.plate_world} is not one this version knows (1 to {PLATE_WORLD})"
+            )
 
     @property
     def policy(self) -> TimeoutPolicy:
@@ -138,7 +153,9 @@ class SessionSpec:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> SessionSpec:
         names = {f.name for f in fields(cls)}
-        return cls(**{k: v for k, v in data.items() if k in names})
+        given = {k: v for k, v in data.items() if k in names}
+        given.setdefault("plate_world", 1)  # recorded before the field existed
+        return cls(**given)
 
 
 @dataclass
@@ -151,6 +168,12 @@ class SessionResult:
     finished_before: bool = False
     """The session's bites had all been played before this run (a resume that had at
     most the questionnaire left); ``bites`` then come from the log."""
+
+
+def _replays_models(spec: SessionSpec) -> bool:
+    """Whether a resume replays the plate world or the offline models (which a new
+    plate world changes): the simulated plate, or any source on the offline models."""
+    return spec.plate_source == "sim" or not spec.backends
 
 
 def load_spec(log: SessionLog, session: str) -> SessionSpec:
@@ -284,6 +307,14 @@ def run_session(
         logged, recorded = {}, set()
     replay = Replay(log, spec.id, logged)
     finished = existing is not None and existing["status"] == "completed"
+    if resume and not finished and spec.plate_world != PLATE_WORLD and _replays_models(spec):
+        raise ResumeError(
+            f"session {spec.id!r} was recorded with plate world {spec.plate_world}; this "
+            f"version has plate world {PLATE_WORLD} (a plate that changes after every "
+            "attempt, and offline models trained on it), so its replay cannot match the "
+            "log: resume it with the modularhil version that started it (the log is "
+            "unchanged, and its finished bites count in 'study report')"
+        )
 
     bites: list[dict[str, Any]] = log.session_bites(spec.id) if finished else []
     if not finished:
