@@ -12,7 +12,8 @@ from modularhil.cli import app
 from modularhil.feeding.backends.offline import load_offline_backends
 from modularhil.feeding.calibration_data import build_rows, calibration_plates, fit_confidences
 from modularhil.feeding.confidence import ModuleConfidences
-from modularhil.feeding.foods import FOODS
+from modularhil.feeding.execution import right_skill
+from modularhil.feeding.foods import SKILLS
 from modularhil.feeding.pipeline import Backends
 
 
@@ -44,9 +45,14 @@ def test_rows_follow_the_paper_rules():
     assert m2 and all(r["success"] in (0, 1) for r in m2)
     # M3 and M4 only on the boxes that held the right food
     assert len(m3) == len(m4) == sum(r["success"] for r in m2)
-    for inst_rows in m3:
-        food = inst_rows[0]["instance"].split("-")[-2]
-        assert inst_rows[0]["ground_truth"] == FOODS[food].skill
+    backends = offline()
+    for inst_rows in m3:  # the truth is the skill of the item in the box, by its form
+        state, food, j = inst_rows[0]["instance"].rsplit("-", 2)
+        plate = states[state]
+        item = plate.item_in_box(backends.boxes.detect(plate.image, food)[int(j)].box)
+        assert item is not None and item.food == food
+        assert inst_rows[0]["ground_truth"] == right_skill(plate, item)
+    assert {r[0]["ground_truth"] for r in m3} <= set(SKILLS)
     assert all(r["score"] < 0 for r in m4)  # log10 of a variance below 1
     conf = fit_confidences(rows)
     assert conf.calibrators["skill_parameters"].direction == "lower"

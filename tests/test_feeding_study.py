@@ -11,8 +11,9 @@ from feeding_fakes import FixedFood, fake_backends, fake_confidences
 from typer.testing import CliRunner
 
 from modularhil.cli import app
-from modularhil.feeding.study import StudyConfig, counterbalanced, run_study
-from modularhil.interfaces.sessionlog import SessionLog
+from modularhil.feeding.likert import LikertModel, modelled_questionnaires
+from modularhil.feeding.study import StudyConfig, counterbalanced, run_study, study_summary
+from modularhil.interfaces.sessionlog import LIKERT, SessionLog
 
 
 def small(**kw):
@@ -45,7 +46,33 @@ def test_protocol_counts_and_counterbalancing(tmp_path):
     assert all(r.queries == 0 for r in res.rows if r.method == "never")
     assert all(r.queries >= 4 for r in res.rows if r.method == "always")
     assert all(s["status"] == "completed" and s["interface"] == "simulated" for s in sessions)
-    assert len(questionnaires) == 9 and all(q["effort"] is None for q in questionnaires)
+    # the questionnaires are modelled from each block's experience, and logged so
+    assert len(questionnaires) == 9 and all(q["modelled"] == 1 for q in questionnaires)
+    expected = modelled_questionnaires(res.blocks, LikertModel(), seed=cfg.seed)
+    logged = {(q["participant"], q["method"]): [q[x] for x in LIKERT] for q in questionnaires}
+    assert logged == {(r["participant"], r["method"]): [r[x] for x in LIKERT] for r in expected}
+    assert all(1 <= v <= 5 for scores in logged.values() for v in scores)
+
+
+def test_blocks_hold_what_each_participant_experienced():
+    res = run_study(small(), fake_backends(), fake_confidences())
+    assert [(b.participant, b.method) for b in res.blocks] == [
+        (p.id, m) for k, p in enumerate(res.profiles) for m in counterbalanced(small().methods, k)
+    ]
+    for b in res.blocks:
+        rows = [r for r in res.rows if (r.participant, r.method) == (b.participant, b.method)]
+        assert b.bites == len(rows) == 10 and b.successes == sum(r.success for r in rows)
+        assert b.executions == sum(r.executions for r in rows)
+        assert b.answered == sum(r.queries for r in rows)
+        assert b.asked == b.answered + b.unanswered
+        answered_cost = sum(r.query_cost for r in rows)
+        assert b.query_cost >= answered_cost - 1e-9
+        assert b.failed_attempts == b.executions - b.successes
+        assert set(b.plates) == set(small().plates)
+        if b.answered:
+            assert b.response_times["n"] == b.answered and b.response_times["median_s"] > 1.0
+    never = [b for b in res.blocks if b.method == "never"]
+    assert all(b.asked == 0 and b.query_cost == 0 for b in never)
 
 
 def test_same_seed_same_rows_and_the_log_matches(tmp_path):
@@ -53,6 +80,7 @@ def test_same_seed_same_rows_and_the_log_matches(tmp_path):
     a = run_study(cfg, fake_backends(), fake_confidences())
     b = run_study(cfg, fake_backends(), fake_confidences())
     assert [r.__dict__ for r in a.rows] == [r.__dict__ for r in b.rows]
+    assert a.blocks == b.blocks and study_summary(a) == study_summary(b)
     with SessionLog(tmp_path / "s.sqlite") as log:
         c = run_study(cfg, fake_backends(), fake_confidences(), log=log)
         logged = log.bites()
@@ -126,10 +154,23 @@ def test_cli_study_json_shape(tmp_path):
         for x in ("queries_per_plate", "executions_per_plate", "successful_bites_per_plate"):
             assert set(m[x]) >= {"mean", "sd"}
     assert set(d["plates"]) == {"savory-salad"}
+    # the four questionnaire items per method: modelled, never null
+    for m in d["methods"].values():
+        for x in LIKERT:
+            assert m[x]["modelled"] is True and m[x]["n"] == 2
+            assert 1 <= m[x]["mean"] <= 5 and m[x]["sd"] is not None
+    q = d["questionnaire"]
+    assert q["modelled"] is True and q["label"] == "modelled (simulated participants), not data"
+    assert set(q["model"]) == set(LikertModel.parameter_names()) and len(q["answers"]) == 4
+    item_tests = [t for t in d["tests"] if t["metric"] in LIKERT]
+    assert len(item_tests) == 4 and all(t["modelled"] is True for t in item_tests)
     assert {(t["a"], t["b"]) for t in d["tests"]} == {("ours", "never")}
     assert all(set(t) >= {"a", "b", "metric", "statistic", "p"} for t in d["tests"])
     for f in ("summary.json", "bites.csv", "objective.png", "sessions.sqlite"):
         assert (tmp_path / f).exists()
+    with SessionLog(tmp_path / "sessions.sqlite") as log:
+        rows = log.questionnaires()
+    assert len(rows) == 4 and all(r["modelled"] == 1 and r["effort"] for r in rows)
     bad = CliRunner().invoke(app, ["feeding", "study", "--methods", "ours,psychic"])
     assert bad.exit_code != 0 and "unknown method 'psychic'" in bad.output
 
@@ -245,3 +286,22 @@ def test_a_participant_answers_by_module_and_refuses_others():
     assert answer["food"] == "chicken"
     with pytest.raises(ValueError, match="cannot answer about module 'gripper'"):
         p.answer(Query("gripper", 0, 0.3, {}, {}, 0.0))
+
+
+def test_the_summary_follows_the_likert_model_it_is_given():
+    res = run_study(small(participants=4, methods=("ours", "always")), fake_backends(),
+                    fake_confidences())  # fmt: skip
+    base = study_summary(res)
+    assert base["questionnaire"]["model"] == LikertModel().to_dict()
+    steep = LikertModel().scaled("demand_per_cost", 3.0)
+    summary = study_summary(res, steep)
+    assert summary["questionnaire"]["model"]["demand_per_cost"] == pytest.approx(
+        3 * LikertModel().demand_per_cost
+    )
+    demand = "mental_physical_demand"
+    for m in ("ours", "always"):  # more weight on workload: never less demand
+        assert summary["methods"][m][demand]["mean"] >= base["methods"][m][demand]["mean"]
+    assert summary["methods"]["always"][demand]["mean"] > base["methods"]["always"][demand]["mean"]
+    # the objective metrics do not depend on the questionnaire model
+    for x in ("queries_per_plate", "successful_bites_per_plate"):
+        assert summary["methods"]["ours"][x] == base["methods"]["ours"][x]

@@ -11,7 +11,8 @@ from modularhil.feeding import (
     generate_plate,
     write_png,
 )
-from modularhil.feeding.execution import annotate, write_attempt
+from modularhil.feeding.execution import annotate, right_skill, write_attempt
+from modularhil.feeding.foods import SKILLS
 
 
 def test_generator_is_seeded_and_keeps_ground_truth():
@@ -49,7 +50,7 @@ def test_execution_model():
         for it in p.visible_items():
             if it.visible < 200:
                 continue
-            skill = FOODS[it.food].skill
+            skill = right_skill(p, it)  # depends on the item's form and size
             good = correct_parameters(p, it)
             r = execute_attempt(p, it.food, it.bbox, skill, good, rng, residual=0.0)
             if p.item_in_box(it.bbox) is it:
@@ -57,7 +58,8 @@ def test_execution_model():
                 wins += r.success
                 other = next(f for f in p.foods if f != it.food)
                 assert not execute_attempt(p, other, it.bbox, skill, good, rng, 0.0).success
-                assert not execute_attempt(p, it.food, it.bbox, "scoop", good, rng, 0.0).success
+                wrong = next(s for s in SKILLS if s != skill)
+                assert not execute_attempt(p, it.food, it.bbox, wrong, good, rng, 0.0).success
                 far = (good[0] + 80, good[1] + 80, good[2] + 80, good[3] + 80)
                 assert not execute_attempt(p, it.food, it.bbox, skill, far, rng, 0.0).success
                 if skill == "skewer":  # the fork across the item's long edge misses
@@ -76,7 +78,7 @@ def test_execution_model():
     it = max(p.visible_items(), key=lambda i: i.visible)
     rs = [
         execute_attempt(
-            p, it.food, it.bbox, FOODS[it.food].skill, correct_parameters(p, it), rng
+            p, it.food, it.bbox, right_skill(p, it), correct_parameters(p, it), rng
         ).success
         for _ in range(2000)
     ]

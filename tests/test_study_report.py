@@ -16,8 +16,9 @@ from typer.testing import CliRunner
 from modularhil.cli import app
 from modularhil.feeding.analysis.charts import _levels
 from modularhil.feeding.analysis.report import ReportError, study_report
+from modularhil.feeding.analysis.statistics import MODELLED_LABEL as LABEL
 from modularhil.feeding.analysis.statistics import subjective, summarise
-from modularhil.interfaces.sessionlog import SessionLog
+from modularhil.interfaces.sessionlog import SCHEMA_VERSION, SessionLog
 
 # (participant, method, plate) -> bites as (success, queries, executions)
 BITES = {
@@ -336,7 +337,7 @@ def test_report_on_a_real_simulated_study(tmp_path):
     from modularhil.feeding.backends.offline import load_offline_backends
     from modularhil.feeding.confidence import ModuleConfidences
     from modularhil.feeding.pipeline import Backends
-    from modularhil.feeding.study import StudyConfig, run_study
+    from modularhil.feeding.study import StudyConfig, run_study, study_summary
 
     b = load_offline_backends(None)
     backends = Backends(b.food_type, b.box, b.skill, b.params)
@@ -355,10 +356,35 @@ def test_report_on_a_real_simulated_study(tmp_path):
     assert g["objective"]["methods"] == expected["methods"]
     assert g["objective"]["tests"] == expected["tests"]
     assert g["objective"]["plates"] == expected["plates"]
-    # the simulated study logs questionnaires without answers
+    # the simulated study logs modelled questionnaires: apart from answers, and labelled
     assert (g["questionnaires"], g["answered_questionnaires"]) == (4, 0)
+    assert g["modelled_questionnaires"] == 4
     assert g["subjective"]["methods"]["ours"]["satisfaction"]["n"] == 0
-    assert g["charts"] == {"objective": "objective.png"}
+    modelled = g["modelled_subjective"]
+    assert modelled["modelled"] is True and modelled["label"] == LABEL
+    expected = study_summary(result)["methods"]
+    for m in ("ours", "never"):
+        for x in ITEMS:
+            assert modelled["methods"][m][x]["n"] == 2
+            assert modelled["methods"][m][x]["mean"] == pytest.approx(expected[m][x]["mean"])
+    assert g["charts"] == {
+        "objective": "objective.png",
+        "subjective_modelled": "subjective-modelled.png",
+    }
+    out = tmp_path / "report"
+    md = (out / "report.md").read_text()
+    assert f"### Subjective metrics (Likert 1-5): {LABEL}" in md
+    assert "No questionnaire answers from people in this study." in md
+    assert f"4 of them {LABEL}" in md
+    assert f"| Satisfaction, {LABEL} | Ours vs Never Query |" in md
+    assert (out / "subjective-modelled.png").exists() and not (out / "subjective.png").exists()
+    qs = read_csv(out / "questionnaires.csv")
+    assert len(qs) == 4 and all(r["modelled"] == "True" and r["effort"] for r in qs)
+    summary_rows = read_csv(out / "summary.csv")
+    item_rows = [r for r in summary_rows if r["metric"] in ITEMS]
+    assert sum(r["modelled"] == "True" and r["n"] == "2" for r in item_rows) == 2 * 4
+    assert all(r["n"] == "0" for r in item_rows if r["modelled"] == "False")  # no people
+    assert {r["modelled"] for r in summary_rows if r["metric"] not in ITEMS} == {"False"}
 
 
 def test_rerunning_into_the_same_folder_removes_the_files_of_groups_that_are_gone(tmp_path):
@@ -390,3 +416,56 @@ def test_a_tampered_summary_never_removes_files_outside_the_folder(tmp_path):
     (out / "summary.json").write_text(json.dumps({"files": {"x": "../victim.csv"}}))
     study_report(make_db(tmp_path / "lab.sqlite"), out)
     assert victim.exists()
+
+
+def test_real_and_modelled_answers_in_one_study_are_kept_apart(tmp_path):
+    db = tmp_path / "mixed.sqlite"
+    real = {k: v for k, v in ANSWERS.items() if k[0] != "P3"}
+    with SessionLog(db) as log:
+        log_sessions(log, BITES, real, "lab")
+        for m, scores in (("ours", (1, 1, 1, 1)), ("never", (5, 5, 5, 5))):
+            log.questionnaire(
+                "P3", m, dict(zip(ITEMS, scores, strict=True)), study="lab", modelled=True
+            )
+    summary = study_report(db, tmp_path / "out")
+    g = summary["groups"]["lab"]
+    assert (g["questionnaires"], g["answered_questionnaires"], g["modelled_questionnaires"]) == (
+        6,
+        4,
+        2,
+    )
+    # real answers: P1 and P2 only; the model's P3 is not pooled with them
+    assert g["subjective"]["methods"]["ours"]["satisfaction"] == {"mean": 5.0, "sd": 0.0, "n": 2}
+    assert g["modelled_subjective"]["methods"]["ours"]["satisfaction"]["mean"] == 1.0
+    assert g["modelled_subjective"]["methods"]["never"]["effort"]["n"] == 1
+    md = (tmp_path / "out" / "report.md").read_text()
+    real_part, modelled_part = md.split(f"### Subjective metrics (Likert 1-5): {LABEL}")
+    assert "### Subjective metrics (Likert 1-5)\n" in real_part
+    assert "also holds real answers, analysed apart above" in modelled_part
+    assert "| Ours | 5.00 ± 0.00 (n=2) |" not in modelled_part
+    qs = read_csv(tmp_path / "out" / "questionnaires.csv")
+    assert [r["participant"] for r in qs if r["modelled"] == "True"] == ["P3", "P3"]
+    assert g["charts"]["subjective"] == "subjective.png"
+    assert g["charts"]["subjective_modelled"] == "subjective-modelled.png"
+
+
+def test_an_older_log_gains_the_modelled_column_and_keeps_its_answers(tmp_path):
+    import shutil
+    from pathlib import Path
+
+    old = tmp_path / "old.sqlite"
+    shutil.copyfile(Path(__file__).parent / "data" / "old_sessions.sqlite", old)
+    con = sqlite3.connect(old)
+    before = con.execute("SELECT * FROM questionnaires").fetchall()
+    assert "modelled" not in {r[1] for r in con.execute("PRAGMA table_info(questionnaires)")}
+    con.close()
+    assert before  # the old log has real answers
+    with SessionLog(old) as log:
+        rows = log.questionnaires()
+        assert len(rows) == len(before) and all(r["modelled"] == 0 for r in rows)
+        log.questionnaire("P9", "ours", dict.fromkeys(ITEMS, 3), modelled=True)
+        assert {r["participant"]: r["modelled"] for r in log.questionnaires()}["P9"] == 1
+    con = sqlite3.connect(old)
+    version = con.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
+    con.close()
+    assert version == (str(SCHEMA_VERSION),) and SCHEMA_VERSION == 2

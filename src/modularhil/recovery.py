@@ -77,6 +77,22 @@ class Query:
     confidence: float
 
 
+@dataclass(frozen=True, slots=True)
+class TimedAnswer:
+    """An answer together with how long the person took to give it, for a
+    :class:`Human` whose clock is not the wall clock (a simulated participant answers
+    in virtual seconds and never sleeps). The loop unwraps it: ``value`` is the answer
+    and ``response_time_s`` is what the :class:`~modularhil.events.QueryEvent`
+    records instead of the timed call. Any other answer is timed as before."""
+
+    value: Any
+    response_time_s: float
+
+    def __post_init__(self) -> None:
+        if not self.response_time_s >= 0:
+            raise ValueError(f"response_time_s must be >= 0, got {self.response_time_s!r}")
+
+
 class NoAnswer(Exception):
     """Raised by a :class:`Human` who gave no answer in time (an interface's timeout
     with the policy "act autonomously"): the loop records an
@@ -91,7 +107,8 @@ class NoAnswer(Exception):
 @runtime_checkable
 class Human(Protocol):
     """Answers a query with the module's corrected output for its current inputs
-    (or raises :class:`NoAnswer` when none came in time)."""
+    (or raises :class:`NoAnswer` when none came in time); a :class:`TimedAnswer`
+    carries the answer with its own response time."""
 
     def answer(self, query: Query) -> Any: ...
 
@@ -306,7 +323,7 @@ class _Episode:
         )
         tic = time.perf_counter()
         try:
-            answer = jsonable(self.human.answer(query))
+            given = self.human.answer(query)
         except NoAnswer as e:
             self.emit(
                 UnansweredQuery(
@@ -320,6 +337,9 @@ class _Episode:
             )
             return False
         response = time.perf_counter() - tic
+        if isinstance(given, TimedAnswer):  # the person's own (e.g. virtual) time
+            given, response = given.value, given.response_time_s
+        answer = jsonable(given)
         invalidated = self.cache.record(name, answer, self.t)
         self.emit(
             QueryEvent(

@@ -26,6 +26,12 @@ from modularhil.cli.options import (
     WeightsOpt,
 )
 
+MIN_REPLICATES = 200
+"""Fewest bootstrap replicates per n of ``--power`` (the estimate's sd is then at most
+0.035 around 0.8)."""
+POWER_MAX_N = 200
+"""Default of --power-max-n."""
+
 PlatesOpt = Annotated[
     str, typer.Option(help="Comma-separated plates (savory-salad, thanksgiving, mixed-salad, ...).")
 ]
@@ -43,6 +49,7 @@ def _split(text: str, what: str, allowed: Any) -> tuple[str, ...]:
 
 @feeding_app.command("study")
 def study(
+    ctx: typer.Context,
     plates: PlatesOpt = "savory-salad,thanksgiving",
     methods: Annotated[
         str, typer.Option(help="Comma-separated methods: ours, never, always, confidence.")
@@ -70,15 +77,43 @@ def study(
     ] = False,
     out_dir: Annotated[
         Path | None,
-        typer.Option("--out", help="Write summary.json, bites.csv, charts and sessions.sqlite."),
+        typer.Option(
+            "--out",
+            help="Write summary.json, bites.csv, charts, sessions.sqlite and report.md "
+            "(the paper's claims beside the measured findings, the sensitivity of the "
+            "modelled ones, and with --power the participants each finding needs).",
+        ),
     ] = None,
     weights: WeightsOpt = None,
     calibration: CalibrationOpt = None,
     interval_rule: IntervalRuleOpt = "paper",
+    power: Annotated[
+        bool,
+        typer.Option(
+            "--power",
+            help="Also estimate, per finding, the effect size and the smallest number of "
+            "participants giving 80% power (bootstrap over participants, two-sided "
+            "Wilcoxon, alpha 0.05): into report.md with --out, summary['power'] with "
+            "--json, else a table. Needs at least 2 participants.",
+        ),
+    ] = False,
+    power_replicates: Annotated[
+        int,
+        typer.Option(help=f"With --power: bootstrap replicates per n (at least {MIN_REPLICATES})."),
+    ] = MIN_REPLICATES,
+    power_max_n: Annotated[
+        int,
+        typer.Option(
+            help="With --power: the largest number of participants searched (a finding "
+            "that needs more reads '> N').",
+        ),
+    ] = POWER_MAX_N,
     as_json: JsonOpt = False,
 ) -> None:
-    """The simulated user study: objective metrics per method, Wilcoxon tests, charts."""
+    """The simulated user study: objective metrics and modelled questionnaires per
+    method, Wilcoxon tests, the paper's claims with verdicts, charts."""
     check_interval_rule(interval_rule)
+    power_config = _power_options(ctx, power, participants, seed, power_replicates, power_max_n)
     need_feeding_extra()
     from modularhil.feeding.analysis.statistics import METRICS
     from modularhil.feeding.foods import PLATES
@@ -132,14 +167,212 @@ def study(
             log.close()
     rows = [r.__dict__ for r in result.rows]
     summary = study_summary(result)
+    claims, sens, powers = _claims_and_power(result, summary, rows, power_config)
     if out_dir is not None:
         _write_outputs(out_dir, summary, rows, config.methods, METRICS, METHOD_LABELS)
+        report = _study_report(config, claims, sens, powers)
+        (out_dir / "report.md").write_text(report, encoding="utf-8")
     if as_json:
         sys.stdout.write(json.dumps(summary, indent=2) + "\n")
         return
     _print_summary(summary, config.methods, METHOD_LABELS)
+    _print_claims(claims)
+    if powers is not None:
+        _print_power(powers)
     if out_dir is not None:
-        out.print(f"wrote {out_dir}/summary.json, bites.csv, objective.png, sessions.sqlite")
+        out.print(
+            f"wrote {out_dir}/summary.json, bites.csv, objective.png, sessions.sqlite, report.md"
+        )
+
+
+def _power_options(
+    ctx: typer.Context,
+    power: bool,
+    participants: int,
+    seed: int,
+    replicates: int,
+    max_n: int,
+) -> Any:
+    """The power analysis's settings, checked before the study runs (None without
+    --power)."""
+    if not power:
+        for name in ("power_replicates", "power_max_n"):
+            if _given(ctx, name):
+                raise fail(f"--{name.replace('_', '-')} needs --power")
+        return None
+    from modularhil.feeding.analysis.power import MIN_N, PowerConfig
+
+    if participants < 2:
+        raise fail(
+            f"--power needs at least 2 participants (it resamples the participants' paired "
+            f"values), got --participants {participants}"
+        )
+    if replicates < MIN_REPLICATES:
+        raise fail(f"--power-replicates must be >= {MIN_REPLICATES}, got {replicates}")
+    if max_n < MIN_N:
+        raise fail(f"--power-max-n must be >= {MIN_N}, got {max_n}")
+    return PowerConfig(seed=seed, replicates=replicates, max_n=max_n)
+
+
+def _claims_and_power(
+    result: Any, summary: dict[str, Any], rows: list[dict[str, Any]], power_config: Any
+) -> tuple[list[Any], list[Any], list[Any] | None]:
+    """The paper's claims measured on the study (into summary["claims"]), the
+    sensitivity of the modelled ones (summary["sensitivity"]) and, with a power
+    config, the power analysis (summary["power"])."""
+    from modularhil.feeding.analysis.claims import (
+        claims_json,
+        evaluate_claims,
+        paired,
+        participant_values,
+    )
+    from modularhil.feeding.analysis.power import required_participants
+    from modularhil.feeding.analysis.sensitivity import FACTORS, sensitivity
+
+    config = result.config
+    claims = evaluate_claims(summary, config, rows)
+    summary["claims"] = claims_json(claims, config)
+    sens = sensitivity(result, claims) if hasattr(result, "likert") else []
+    summary["sensitivity"] = {
+        "factors": list(FACTORS),
+        "modelled": True,
+        "findings": [r.to_dict() for r in sens],
+    }
+    if power_config is None:
+        return claims, sens, None
+    values = participant_values(summary, rows)
+    findings = [
+        (c.claim.id, c.claim.metric, c.claim.a, c.claim.b, c.claim.sign, c.p)
+        for c in claims
+        if c.verdict != "not measured"
+    ]
+    basis = "claims"
+    if not findings:  # no claim applies: every overall test, in its observed direction
+        basis = "tests"
+        for t in summary["tests"]:
+            a, b = paired(values, t["metric"], t["a"], t["b"])
+            diff = sum(a) - sum(b)
+            if a and diff != 0:
+                name = f"{t['a']}-vs-{t['b']}-{t['metric']}"
+                findings.append((name, t["metric"], t["a"], t["b"], 1 if diff > 0 else -1, t["p"]))
+    powers = []
+    for name, metric, a_name, b_name, sign, p in findings:
+        a, b = paired(values, metric, a_name, b_name)
+        if len(a) >= 2:
+            powers.append(required_participants(name, a, b, sign, power_config, p))
+    summary["power"] = {
+        "config": power_config.to_dict(),
+        "basis": basis,
+        "method": "bootstrap over participants (paired values resampled with replacement), "
+        "two-sided Wilcoxon signed-rank (scipy's choice of exact, permutation or normal "
+        "approximation), power = share of replicates with p < alpha in the expected "
+        "direction; effect sizes: matched-pairs rank-biserial r and Cohen's d_z",
+        "findings": [r.to_dict() for r in powers],
+    }
+    return claims, sens, powers
+
+
+def _study_report(config: Any, claims: list[Any], sens: list[Any], powers: list[Any] | None) -> str:
+    """report.md: the design, the claims table, the sensitivity and the power lines."""
+    from modularhil.feeding.analysis.claims import STUDIES, claims_markdown, design_note
+    from modularhil.feeding.analysis.power import power_markdown
+    from modularhil.feeding.analysis.sensitivity import sensitivity_markdown
+    from modularhil.feeding.analysis.statistics import MODELLED_LABEL
+
+    c = config
+    studies = sorted({r.claim.study for r in claims}, key=list(STUDIES).index)
+    lines = [
+        "# Simulated user study against the paper's claims",
+        "",
+        f"> **MODELLED QUESTIONNAIRE: the questionnaire scores are {MODELLED_LABEL}.** "
+        "Mental/physical "
+        "demand, effort, subjective success and satisfaction come from the Likert response "
+        "model applied to what each simulated participant experienced; a verdict on them "
+        "says what that model implies, not what people would answer. The model, its "
+        "parameters and their sources: docs/participant-model.md (in the modularhil "
+        "repository). The objective metrics are measured in the simulated plate world.",
+        "",
+        "## Design",
+        "",
+        f"- plates: {', '.join(c.plates)}; methods: {', '.join(c.methods)}",
+        f"- participants: {c.participants} (simulated); seed {c.seed}; heterogeneity: "
+        f"{'yes' if c.heterogeneity else 'no'}; feedback: {'on' if c.feedback else 'off'}; "
+        f"evidence-aware: {'on' if c.evidence else 'off'}",
+        f"- {c.bites_per_plate} bites per plate, at most {c.attempts_per_bite} attempts per "
+        f"bite; interval rule: {c.interval_rule}",
+    ]
+    if studies:
+        for s in studies:
+            note = design_note(STUDIES[s], c.plates, c.participants)
+            lines.append(f"- compared with the paper's {STUDIES[s].title} ({s}): {note}")
+    else:
+        lines.append("- no study of the paper has this design (heterogeneity, plates, methods)")
+    lines += [
+        "",
+        "## Findings beside the paper's claims",
+        "",
+        "a is ours, b the baseline; means over participants; p: two-sided Wilcoxon "
+        "signed-rank over participants (* p < 0.05); effect size: r = matched-pairs "
+        "rank-biserial correlation, d_z = mean / sd of the paired differences (a - b). "
+        "Verdicts: supported (expected direction, and significant where the paper says "
+        "so), direction only (expected direction, not significant where the paper says "
+        "significant), contradicted (opposite direction, significant), not supported "
+        "(otherwise), not measured (metric absent). Rules: docs/study-report.md.",
+        "",
+        claims_markdown(claims),
+        "## Sensitivity of the modelled findings",
+        "",
+        sensitivity_markdown(sens),
+        "## Power",
+        "",
+    ]
+    if powers is None:
+        lines.append("Not computed (run with --power).\n")
+    else:
+        lines.append(power_markdown(powers))
+    return "\n".join(lines)
+
+
+def _print_claims(claims: list[Any]) -> None:
+    from rich.table import Table
+
+    from modularhil.feeding.analysis.claims import format_p
+
+    if not claims:
+        out.print("No claim of the paper applies to this design.")
+        return
+    table = Table(title="The paper's claims (questionnaire items: MODELLED, not data)")
+    for h in ("finding", "metric", "a vs b", "p", "verdict"):
+        table.add_column(h)
+    for r in claims:
+        c = r.claim
+        ma = "n/a" if r.mean_a is None else f"{r.mean_a:.2f}"
+        mb = "n/a" if r.mean_b is None else f"{r.mean_b:.2f}"
+        metric = c.metric + (" (modelled)" if r.modelled else "")
+        table.add_row(c.id, metric, f"{ma} vs {mb} ({c.direction})", format_p(r.p), r.verdict)
+    out.print(table)
+
+
+def _print_power(powers: list[Any]) -> None:
+    from rich.table import Table
+
+    from modularhil.feeding.analysis.power import format_effect
+
+    if not powers:
+        out.print("No finding to analyse for power.")
+        return
+    cfg = powers[0].config
+    table = Table(
+        title=f"Participants for {cfg.target:.0%} power (bootstrap, {cfg.replicates} "
+        f"replicates, alpha {cfg.alpha:g})"
+    )
+    for h in ("finding", "effect size", "p", "n needed", "power at study n"):
+        table.add_column(h)
+    for r in powers:
+        p = "n/a" if r.p is None else f"{r.p:.4f}"
+        at = "n/a" if r.power_at_observed is None else f"{r.power_at_observed:.2f}"
+        table.add_row(r.finding, format_effect(r.effect), p, r.required_text, at)
+    out.print(table)
 
 
 def _write_outputs(

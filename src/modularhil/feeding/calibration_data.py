@@ -11,7 +11,9 @@ at several stages of eating (items removed), with the ground truth the world kee
   when the item it holds is of that food (the execution model's rule), else a
   failure. Success scores play the top-choice role, failure scores the second.
 - M3: for each successful box, the label and crop, the top-3 skills with
-  percentages and the food's true skill.
+  percentages and the true skill of the item in the box
+  (:func:`~modularhil.feeding.execution.right_skill`: it depends on the item's
+  form and size).
 - M4: for the same boxes with the true skill, the MC-dropout variance (its log10:
   :func:`~modularhil.feeding.confidence.variance_score`); a success when
   the predicted parameters are within the execution model's tolerance.
@@ -37,6 +39,7 @@ from modularhil.feeding.confidence import (
     ModuleConfidences,
     variance_score,
 )
+from modularhil.feeding.dynamics import mid_meal
 from modularhil.feeding.execution import parameters_ok, right_skill
 from modularhil.feeding.foods import PLATES
 from modularhil.feeding.modules import FeedingModule
@@ -49,7 +52,9 @@ CALIBRATION_PLATE_SEEDS = 5_000
 def calibration_plates(
     n_per_plate: int, plates: Sequence[str] = tuple(PLATES), seed: int = 0, stages: int = 2
 ) -> Iterable[tuple[str, Plate]]:
-    """``n_per_plate`` arrangements of each plate, each at ``stages`` eating stages."""
+    """``n_per_plate`` arrangements of each plate, each at ``stages`` eating stages
+    (between two stages, one or two failed attempts disturb the plate
+    (:func:`~modularhil.feeding.dynamics.mid_meal`) and two items are eaten)."""
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0xCA1]))
     for name in plates:
         for k in range(n_per_plate):
@@ -59,6 +64,8 @@ def calibration_plates(
                 visible = plate.visible_items()
                 if len(visible) <= 1:
                     break
+                if plate.scene is not None:  # a failed attempt or two moved things
+                    plate = plate.with_scene(mid_meal(plate.scene, rng, (1, 2), (0, 0)))
                 for _ in range(min(2, len(visible) - 1)):
                     visible = plate.visible_items()
                     plate = plate.without(visible[int(rng.integers(len(visible)))].index)

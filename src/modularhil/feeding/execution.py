@@ -1,23 +1,27 @@
 """The execution model: does an attempt with this box, skill and parameters succeed?
 
 An attempt succeeds when the item under the box is of the intended food, the skill
-is that food's, and the parameters are within tolerance of the item's geometry, and
+is the one that item needs (:func:`right_skill`: it depends on the item's form and
+size, not only its food), and the parameters are within tolerance of the item's geometry, and
 then still fails with a small residual probability (the physical world). Parameters
 use the paper's (x1, y1, x2, y2) form: for skewering, the two points of the item's
 longer edge (interaction point = midpoint, fork angle = their direction); for
-twirling, two points around where to twirl; for scooping, start then end.
+twirling, two points around where to twirl; for scooping, start then end. A failed
+attempt changes the plate (:mod:`modularhil.feeding.dynamics`): the
+:class:`PlateExecutor` renders the next frame after every attempt.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from modularhil.feeding.dynamics import after_failure
 from modularhil.feeding.foods import FOODS, SKILLS
 from modularhil.feeding.plate import Box, Item, Plate
 from modularhil.images import write_png
@@ -32,12 +36,17 @@ class AttemptResult:
     success: bool
     reason: str
     item: int | None
+    kind: str = ""
+    """How it ended: ``acquired``, or the failure's kind (``no action``, ``unknown
+    skill``, ``empty``, ``wrong food``, ``wrong skill``, ``miss``, ``slip``), which
+    decides what the failure does to the plate."""
 
 
 def right_skill(plate: Plate, item: Item) -> str:
     """The skill that acquires ``item`` as it lies on ``plate`` (the truth that the
-    execution model, the simulated participants and the training labels share)."""
-    return FOODS[item.food].skill
+    execution model, the simulated participants and the training labels share): its
+    food's rule for its form and size (:meth:`~modularhil.feeding.foods.Food.skill_for`)."""
+    return FOODS[item.food].skill_for(item.form, item.axes[0])
 
 
 def correct_parameters(plate: Plate, item: Item, skill: str | None = None) -> Params:
@@ -88,19 +97,21 @@ def execute_attempt(
 ) -> AttemptResult:
     """Try to pick up ``intended_food`` with this box, skill and parameters."""
     if skill not in SKILLS:
-        return AttemptResult(False, f"unknown skill {skill!r}", None)
+        return AttemptResult(False, f"unknown skill {skill!r}", None, "unknown skill")
     item = plate.item_in_box(box)
     if item is None:
-        return AttemptResult(False, "the box holds no food item", None)
+        return AttemptResult(False, "the box holds no food item", None, "empty")
     if item.food != intended_food:
-        return AttemptResult(False, f"the box holds {item.food}, not {intended_food}", item.index)
+        why = f"the box holds {item.food}, not {intended_food}"
+        return AttemptResult(False, why, item.index, "wrong food")
     if skill != right_skill(plate, item):
-        return AttemptResult(False, f"{skill} does not work for {item.food}", item.index)
+        what = item.food if item.form == "whole" else f"a {item.form} of {item.food}"
+        return AttemptResult(False, f"{skill} does not work for {what}", item.index, "wrong skill")
     if not parameters_ok(plate, item, skill, params):
-        return AttemptResult(False, "the skill parameters miss the item", item.index)
+        return AttemptResult(False, "the skill parameters miss the item", item.index, "miss")
     if rng.random() < residual:
-        return AttemptResult(False, "the item slipped off", item.index)
-    return AttemptResult(True, "acquired", item.index)
+        return AttemptResult(False, "the item slipped off", item.index, "slip")
+    return AttemptResult(True, "acquired", item.index, "acquired")
 
 
 def annotate(plate: Plate, box: Box, params: Params, success: bool | None = None) -> np.ndarray:
@@ -144,7 +155,11 @@ def _four(values: Sequence[Any]) -> tuple[float, float, float, float]:
 class PlateExecutor:
     """The :class:`~modularhil.recovery.Executor` of the plate world: runs the action
     module's output (food, box, skill, params) with :func:`execute_attempt`, keeps
-    every result, and optionally writes each attempt's annotated image."""
+    every result, and optionally writes each attempt's annotated image. After a
+    failed attempt the plate changes (:func:`~modularhil.feeding.dynamics.after_failure`,
+    drawn from ``rng``) and the next frame is rendered: :attr:`plate` is always the
+    current one, and ``on_plate`` hears each new one. A success leaves the plate as
+    it is (the bite's end takes the item off: ``Plate.without``)."""
 
     def __init__(
         self,
@@ -153,20 +168,30 @@ class PlateExecutor:
         images: str | Path | None = None,
         prefix: str = "attempt",
         residual: float = RESIDUAL_FAILURE,
+        on_plate: Callable[[Plate], None] | None = None,
+        dynamic: bool = True,
     ) -> None:
         self.plate = plate
         self.rng = rng
         self.images = Path(images) if images is not None else None
         self.prefix = prefix
         self.residual = residual
+        self.on_plate = on_plate
+        self.dynamic = dynamic
         self.results: list[AttemptResult] = []
+        self.outcomes: list[str] = []
+        """What each failed attempt did to the plate (``push``, ``turn``, ``split``,
+        ``nothing``); ``acquired`` for a success."""
         self.written: list[Path] = []
 
     def execute(self, action: Mapping[str, Any] | None) -> bool:
         a = action or {}
         box, params, skill, food = a.get("box"), a.get("params"), a.get("skill"), a.get("food")
+        p: Params | None = None
         if box is None or params is None or not skill or not food:
-            result = AttemptResult(False, "the pipeline produced no complete action", None)
+            result = AttemptResult(
+                False, "the pipeline produced no complete action", None, "no action"
+            )
         else:
             b, p = _four(box), _four(params)
             result = execute_attempt(
@@ -177,4 +202,14 @@ class PlateExecutor:
                 path = self.images / f"{self.prefix}-{len(self.results) + 1}.png"
                 self.written.append(write_attempt(path, self.plate, b, p, result.success))
         self.results.append(result)
+        if result.success:
+            self.outcomes.append("acquired")
+        elif self.dynamic and self.plate.scene is not None:
+            scene, outcome = after_failure(
+                self.plate.scene, result.kind, result.item, str(skill or ""), p, self.rng
+            )
+            self.outcomes.append(outcome)
+            self.plate = self.plate.with_scene(scene)
+            if self.on_plate is not None:
+                self.on_plate(self.plate)
         return result.success

@@ -1,7 +1,11 @@
 """Image features shared by the offline perception models.
 
 The plate is smooth and white under a lighting gradient; every food is textured
-(noise, speckles, stripes). So the plate's colour is estimated from the image
+(noise, speckles, stripes). Only the plate's flat well is searched for food (the
+raised rim is shaded by the lamp and the tray, utensils and table lie outside);
+sauce smears, drop shadows and the lamp's glare lie on the well and differ from
+the plate, so they reach the foreground too and the models learn to tell them
+apart from food. So the plate's colour is estimated from the image
 itself (a linear-in-x fit to the smooth pixels inside the plate disc, clipped as
 the camera clips) and the foreground is whatever differs from it in colour or is
 locally textured. Colours are then taken relative to that plate colour, which
@@ -26,10 +30,13 @@ PLATE_RGB = (238.0, 236.0, 230.0)
 """The plate's nominal colour: the fallback when the image shows too little plate."""
 PLATE_RADIUS = 0.46
 """Plate radius as a fraction of min(h, w); the plate is centred in the image."""
+PLATE_WELL = 0.86
+"""The flat well (where food lies) as a fraction of the plate's radius."""
 SMOOTH_STD = 1.5
 """Local grey-level std below which a pixel counts as bare plate."""
 COLOUR_DISTANCE = 18.0
-"""Largest per-channel difference from the plate colour still counted as plate."""
+"""Largest spread (grey levels) between the channels' ratios to the plate colour
+still counted as plate: a drop shadow or the glare scales all channels alike."""
 TEXTURE_STD = 3.0
 """Local grey-level std above which a pixel counts as food."""
 MIN_PIXELS = 30
@@ -46,11 +53,11 @@ def local_std(grey: F64, size: int = 3) -> F64:
     return out
 
 
-def plate_disc(shape: tuple[int, int], shrink: float = 4.0) -> Mask:
-    """Pixels inside the plate disc (a little shrunk so the plate's rim is excluded)."""
+def plate_disc(shape: tuple[int, int], shrink: float = 3.0) -> Mask:
+    """Pixels inside the plate's well (a little shrunk so the rim is excluded)."""
     h, w = shape
     yy, xx = np.ogrid[0:h, 0:w]
-    r = PLATE_RADIUS * min(h, w) - shrink
+    r = PLATE_WELL * PLATE_RADIUS * min(h, w) - shrink
     out: Mask = (xx - w / 2) ** 2 + (yy - h / 2) ** 2 <= r * r
     return out
 
@@ -98,13 +105,18 @@ def crop_plate_colour(crop: U8) -> F64:
 
 
 def foreground(image: U8, plate: F64, region: Mask | None = None) -> Mask:
-    """Food pixels: unlike the plate in colour or locally textured, cleaned up.
+    """Food pixels: unlike the plate in chromaticity or locally textured, cleaned up
+    (a shadow on the plate is darker plate, not food).
 
     ``plate`` is the plate colour per pixel (h, w, 3) or one colour (3,); ``region``
     restricts the mask (the plate disc for a whole image).
     """
     img = image.astype(np.float64)
-    differs = np.abs(img - plate).max(axis=2) > COLOUR_DISTANCE
+    rel = img / np.maximum(plate, 1.0)
+    # a colour unlike the plate's: the channels' ratios to the plate disagree (a
+    # shadow or the glare only scales all three, so it does not count)
+    spread = (rel.max(axis=2) - rel.min(axis=2)) * np.maximum(plate, 1.0).mean(axis=-1)
+    differs = spread > COLOUR_DISTANCE
     textured = local_std(img.mean(axis=2)) > TEXTURE_STD
     mask = differs | textured
     if region is not None:

@@ -1,17 +1,33 @@
-"""The foods of the paper's plates and more: appearance, skill, parameter geometry.
+"""The foods of the paper's plates and more: appearance, skills, parameter geometry.
 
 Appearance is what the offline perception backends see: base colours (RGB, with
 weights), a texture (noise amplitude and pattern), a shape and a size range in
-pixels (semi-axes of the item at the plate's scale). Look-alikes are deliberate
-(cantaloupe and mashed potatoes, honeydew and lettuce, cherry tomato and
-strawberry), so errors come from appearance, not from injected coin flips.
+pixels (semi-axes of the item at the plate's scale), and how it catches the light
+(``bulge``: how domed it is; ``shine``: the specular exponent, 0 for matte).
+Look-alikes are deliberate (cantaloupe and mashed potatoes, honeydew and lettuce,
+cherry tomato and strawberry), so errors come from appearance, not from injected
+coin flips.
+
+Which skill acquires an item depends on the item, not only on its food
+(:meth:`Food.skill_for`): a whole melon cube is skewered, a broken piece of it is
+scooped (a fork splits it further); mashed potatoes and rice are always scooped,
+spaghetti always twirled; an item whose major semi-axis is below the food's
+``small_below`` is scooped (too small for the tines). ``breaks``: whether a failed
+attempt can break a whole item into pieces (soft fruit, meat; not a tomato's skin,
+a lettuce leaf or a heap of mash).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
 
 SKILLS = ("skewer", "scoop", "twirl")
+FORMS = ("whole", "piece")
+"""An item's form: as served, or a piece broken off (smaller, irregular, one cut side)."""
+PIECE_SCALE = 0.62
+"""A piece's semi-axes relative to the whole item it was broken from."""
 
 
 @dataclass(frozen=True)
@@ -27,11 +43,38 @@ class Food:
     size: tuple[float, float]
     """(major, minor) semi-axis ranges' centres in pixels."""
     skill: str
+    """The skill for a whole item of ordinary size."""
+    skills: Mapping[str, str] = field(default_factory=dict, hash=False)
+    """Form (``piece``) or ``small`` -> skill, where it differs from :attr:`skill`."""
+    small_below: float = 0.0
+    """Items with a major semi-axis below this (pixels) take ``skills['small']``."""
+    breaks: bool = False
+    bulge: float = 0.7
+    """How domed the item is (0 flat .. 1 a half sphere): shading and shadow length."""
+    shine: int = 8
+    """Specular exponent (a power of two; 0: matte)."""
 
     def __post_init__(self) -> None:
-        if self.skill not in SKILLS:
-            raise ValueError(f"{self.name}: unknown skill {self.skill!r}")
+        for s in (self.skill, *self.skills.values()):
+            if s not in SKILLS:
+                raise ValueError(f"{self.name}: unknown skill {s!r}")
+        for k in self.skills:
+            if k not in (*FORMS, "small"):
+                raise ValueError(f"{self.name}: unknown skill rule {k!r}")
+        if "small" in self.skills and self.small_below <= 0:
+            raise ValueError(f"{self.name}: a 'small' rule needs small_below > 0")
+        if self.shine and self.shine & (self.shine - 1):
+            raise ValueError(f"{self.name}: shine must be a power of two")
 
+    def skill_for(self, form: str = "whole", major_axis: float | None = None) -> str:
+        """The skill that acquires an item of this food in ``form`` and size."""
+        if major_axis is not None and major_axis < self.small_below:
+            return self.skills.get("small", self.skill)
+        return self.skills.get(form, self.skill)
+
+
+SCOOP_PIECES: Mapping[str, str] = MappingProxyType({"piece": "scoop"})
+"""Soft fruit and meat: a broken piece is scooped, not skewered."""
 
 FOODS: dict[str, Food] = {
     f.name: f
@@ -44,6 +87,11 @@ FOODS: dict[str, Food] = {
             "ellipse",
             (34, 20),
             "skewer",
+            {"small": "scoop"},
+            small_below=18.0,
+            breaks=True,
+            bulge=0.45,
+            shine=4,
         ),
         Food(
             "lettuce",
@@ -53,6 +101,8 @@ FOODS: dict[str, Food] = {
             "blob",
             (40, 26),
             "skewer",
+            bulge=0.25,
+            shine=16,
         ),
         Food(
             "cherry tomato",
@@ -62,6 +112,8 @@ FOODS: dict[str, Food] = {
             "round",
             (17, 16),
             "skewer",
+            bulge=1.0,
+            shine=64,
         ),
         Food(
             "green beans",
@@ -71,6 +123,10 @@ FOODS: dict[str, Food] = {
             "ellipse",
             (36, 6),
             "skewer",
+            {"piece": "scoop"},
+            breaks=True,
+            bulge=0.8,
+            shine=16,
         ),
         Food(
             "mashed potatoes",
@@ -80,6 +136,8 @@ FOODS: dict[str, Food] = {
             "blob",
             (38, 30),
             "scoop",
+            bulge=0.5,
+            shine=0,
         ),
         Food(
             "watermelon",
@@ -89,6 +147,10 @@ FOODS: dict[str, Food] = {
             "ellipse",
             (26, 20),
             "skewer",
+            SCOOP_PIECES,
+            breaks=True,
+            bulge=0.5,
+            shine=16,
         ),
         Food(
             "cantaloupe",
@@ -98,6 +160,10 @@ FOODS: dict[str, Food] = {
             "ellipse",
             (26, 19),
             "skewer",
+            SCOOP_PIECES,
+            breaks=True,
+            bulge=0.5,
+            shine=16,
         ),
         Food(
             "honeydew",
@@ -107,6 +173,10 @@ FOODS: dict[str, Food] = {
             "ellipse",
             (26, 19),
             "skewer",
+            SCOOP_PIECES,
+            breaks=True,
+            bulge=0.5,
+            shine=16,
         ),
         Food(
             "banana",
@@ -116,12 +186,35 @@ FOODS: dict[str, Food] = {
             "round",
             (20, 18),
             "skewer",
+            SCOOP_PIECES,
+            breaks=True,
+            bulge=0.55,
+            shine=8,
         ),
         Food(
-            "broccoli", ((45, 115, 45), (70, 140, 60)), 0.18, "speckled", "blob", (28, 24), "skewer"
+            "broccoli",
+            ((45, 115, 45), (70, 140, 60)),
+            0.18,
+            "speckled",
+            "blob",
+            (28, 24),
+            "skewer",
+            {"small": "scoop"},
+            small_below=16.0,
+            breaks=True,
+            bulge=0.8,
+            shine=0,
         ),
         Food(
-            "grape", ((110, 60, 120), (140, 85, 150)), 0.04, "smooth", "round", (14, 12), "skewer"
+            "grape",
+            ((110, 60, 120), (140, 85, 150)),
+            0.04,
+            "smooth",
+            "round",
+            (14, 12),
+            "skewer",
+            bulge=1.0,
+            shine=32,
         ),
         Food(
             "meatball",
@@ -131,9 +224,21 @@ FOODS: dict[str, Food] = {
             "round",
             (22, 21),
             "skewer",
+            SCOOP_PIECES,
+            breaks=True,
+            bulge=0.9,
+            shine=8,
         ),
         Food(
-            "rice", ((245, 242, 232), (232, 228, 215)), 0.06, "speckled", "blob", (40, 32), "scoop"
+            "rice",
+            ((245, 242, 232), (232, 228, 215)),
+            0.06,
+            "speckled",
+            "blob",
+            (40, 32),
+            "scoop",
+            bulge=0.4,
+            shine=0,
         ),
         Food(
             "spaghetti",
@@ -143,6 +248,8 @@ FOODS: dict[str, Food] = {
             "strands",
             (42, 32),
             "twirl",
+            bulge=0.35,
+            shine=16,
         ),
         Food(
             "strawberry",
@@ -152,6 +259,10 @@ FOODS: dict[str, Food] = {
             "round",
             (19, 16),
             "skewer",
+            SCOOP_PIECES,
+            breaks=True,
+            bulge=0.8,
+            shine=32,
         ),
     )
 }

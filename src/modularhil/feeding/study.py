@@ -13,6 +13,13 @@ store starts each block, so one method's corrections never help another.
 Each bite is one recovery episode; the acquired item leaves the plate. The metrics
 are the paper's (appendix "User Study Metrics"): mean queries, executions and
 successful bites per plate, (1/B) sum over its B bites.
+
+The simulated participants slip, take (virtual) time, tire over a method block and
+sometimes time out (:mod:`modularhil.feeding.participant_model`); what each one
+experienced in a block (:class:`~modularhil.feeding.likert.BlockExperience`) gives
+their questionnaire through the Likert response model
+(:mod:`modularhil.feeding.likert`): MODELLED scores, not data, logged with
+``modelled=True`` and marked so in :func:`study_summary`.
 """
 
 from __future__ import annotations
@@ -27,20 +34,34 @@ from typing import Any, Protocol
 import numpy as np
 
 from modularhil.calibration.intervals import check_rule
-from modularhil.events import Event
+from modularhil.events import EpisodeRecord, Event, ExecutionEvent, QueryEvent, UnansweredQuery
 from modularhil.feedback import FeedbackStore
 from modularhil.feeding.belief import ChainEvidence
 from modularhil.feeding.confidence import ModuleConfidences
 from modularhil.feeding.embedding import CachedEmbedder, FoodEmbedder
 from modularhil.feeding.foods import PLATES
-from modularhil.feeding.participant import ParticipantProfile, SimulatedParticipant, sample_profiles
+from modularhil.feeding.likert import (
+    BlockExperience,
+    LikertModel,
+    modelled_questionnaires,
+    response_time_summary,
+    scores_of,
+)
+from modularhil.feeding.modules import MODULE_NAMES
+from modularhil.feeding.participant import (
+    ParticipantProfile,
+    QuestionCount,
+    SimulatedParticipant,
+    sample_profiles,
+)
+from modularhil.feeding.participant_model import DEFAULT_MODEL, ParticipantModel
 from modularhil.feeding.pipeline import Backends, BiteAcquisition, CachedBackends
 from modularhil.feeding.plate import Plate, generate_plate
 from modularhil.feeding.world import AttemptExecutor, BiteWorld, FrameHolder, PlateWorld
-from modularhil.interfaces.sessionlog import SessionLog
+from modularhil.interfaces.sessionlog import LIKERT, SessionLog
 from modularhil.method import Method
 from modularhil.querying import QueryingAlgorithm
-from modularhil.recovery import Executor, Human, Query, RecoveryLoop
+from modularhil.recovery import Executor, Human, Query, RecoveryLoop, TimedAnswer
 from modularhil.selectors import ModuleSelector
 from modularhil.sqlitefiles import remove_database
 
@@ -132,6 +153,12 @@ class StudyResult:
     config: StudyConfig
     profiles: list[ParticipantProfile]
     rows: list[BiteRow] = field(default_factory=list)
+    blocks: list[BlockExperience] = field(default_factory=list)
+    """One per participant x method block, in the order played."""
+    likert: LikertModel = field(default_factory=LikertModel)
+    """The Likert model whose (modelled) questionnaires were logged."""
+    population: ParticipantModel = DEFAULT_MODEL
+    """The population the participants were drawn from."""
 
 
 def counterbalanced(items: Sequence[str], k: int) -> list[str]:
@@ -163,8 +190,9 @@ class _LearningHuman:
 
     def answer(self, query: Query) -> Any:
         ans = self.human.answer(query)
-        if isinstance(ans, dict):
-            self.pipeline.remember(self.frame(), query, ans, session=self.session)
+        value = ans.value if isinstance(ans, TimedAnswer) else ans
+        if isinstance(value, dict):
+            self.pipeline.remember(self.frame(), query, value, session=self.session)
         return ans
 
 
@@ -202,12 +230,16 @@ class BiteHooks(Protocol):
 class SimulatedBites:
     """:class:`BiteHooks` of a simulated participant: bite ``b``'s answers come from a
     :class:`~modularhil.feeding.participant.SimulatedParticipant` seeded by
-    ``rng_for(b, 2)``; ``listener`` (if any) hears every event."""
+    ``rng_for(b, 2)``, reading the plate as it is at each answer and timing answers
+    in virtual seconds; ``listener`` (if any) hears every event. ``fatigue`` counts
+    the questions of the method block: share one across the block's plates."""
 
     profile: ParticipantProfile
     rng_for: Callable[[int, int], np.random.Generator]
     session: str = ""
     listener: Callable[[int, Event], None] | None = None
+    model: ParticipantModel = DEFAULT_MODEL
+    fatigue: QuestionCount = field(default_factory=QuestionCount)
 
     def rng(self, bite: int, stream: int) -> np.random.Generator:
         return self.rng_for(bite, stream)
@@ -215,7 +247,14 @@ class SimulatedBites:
     def human(self, world: BiteWorld, frame: FrameHolder, bite: int) -> Human:
         if not isinstance(world, PlateWorld):
             raise TypeError("simulated participants need the simulated plate (its ground truth)")
-        return SimulatedParticipant(self.profile, world.plate, self.rng(bite, 2))
+        return SimulatedParticipant(
+            self.profile,
+            lambda: world.plate,
+            self.rng(bite, 2),
+            model=self.model,
+            fatigue=self.fatigue,
+            timed=True,
+        )
 
     def on_event(self, bite: int, event: Event) -> None:
         if self.listener is not None:
@@ -304,16 +343,80 @@ def play_plate(
     return out
 
 
-def study_summary(result: StudyResult) -> dict[str, Any]:
+def study_summary(result: StudyResult, likert: LikertModel | None = None) -> dict[str, Any]:
     """The study's summary (``feeding study --json``, ``summary.json``): per-method
-    metrics, the Wilcoxon tests, the config and the participants."""
-    from modularhil.feeding.analysis.statistics import summarise
+    metrics, the Wilcoxon tests, the config and the participants, and the four
+    questionnaire items per method from the Likert response model (``likert``, else
+    the one the study logged): MODELLED, marked ``"modelled": true`` in each item's
+    stats, each of their tests and ``summary["questionnaire"]``."""
+    from modularhil.feeding.analysis.statistics import MODELLED_LABEL, subjective, summarise
 
+    methods = list(result.config.methods)
     rows = [asdict(r) for r in result.rows]
-    summary = summarise(rows, methods=list(result.config.methods))
+    summary = summarise(rows, methods=methods)
+    model = likert if likert is not None else result.likert
+    answers = modelled_questionnaires(result.blocks, model, seed=result.config.seed)
+    subj = subjective(answers, methods=methods)
+    for m in methods:
+        for x in LIKERT:
+            summary["methods"][m][x] = {**subj["methods"][m][x], "modelled": True}
+    summary["tests"] += [{**t, "modelled": True} for t in subj["tests"]]
+    summary["questionnaire"] = {
+        "modelled": True,
+        "label": MODELLED_LABEL,
+        "items": list(LIKERT),
+        "seed": result.config.seed,
+        "model": model.to_dict(),
+        "answers": answers,
+    }
+    summary["blocks"] = [b.to_dict() for b in result.blocks]
     summary["config"] = result.config.to_dict()
+    summary["participant_model"] = result.population.to_dict()
     summary["participants"] = [p.to_dict() for p in result.profiles]
     return summary
+
+
+def block_experience(
+    participant: str,
+    method: str,
+    block: int,
+    plates: Sequence[str],
+    records: Sequence[EpisodeRecord],
+) -> BlockExperience:
+    """What a participant experienced over a block's episodes (from their events)."""
+    questions = dict.fromkeys(MODULE_NAMES, 0)
+    cost, answered, unanswered, executions, failed, successes = 0.0, 0, 0, 0, 0, 0
+    times: list[float] = []
+    for record in records:
+        for e in record.events:
+            if isinstance(e, QueryEvent):
+                questions[e.module] = questions.get(e.module, 0) + 1
+                cost += e.cost
+                answered += 1
+                times.append(e.response_time_s)
+            elif isinstance(e, UnansweredQuery):
+                questions[e.module] = questions.get(e.module, 0) + 1
+                cost += e.cost
+                unanswered += 1
+            elif isinstance(e, ExecutionEvent):
+                executions += 1
+                failed += not e.success
+        successes += record.success
+    return BlockExperience(
+        participant=participant,
+        method=method,
+        block=block,
+        plates=tuple(plates),
+        questions=questions,
+        query_cost=cost,
+        answered=answered,
+        unanswered=unanswered,
+        executions=executions,
+        failed_attempts=failed,
+        bites=len(records),
+        successes=successes,
+        response_times=response_time_summary(times),
+    )
 
 
 def run_study(
@@ -324,13 +427,19 @@ def run_study(
     log: SessionLog | None = None,
     workdir: str | Path | None = None,
     progress: Callable[[int, int], None] | None = None,
+    population: ParticipantModel = DEFAULT_MODEL,
+    likert: LikertModel | None = None,
 ) -> StudyResult:
-    """Run the simulated study; every event goes to ``log`` as it happens. Feedback
-    stores live under ``workdir`` (a temporary directory if None)."""
+    """Run the simulated study; every event goes to ``log`` as it happens, and after
+    each method block the participant's modelled questionnaire (``likert``, default
+    :class:`~modularhil.feeding.likert.LikertModel`; ``modelled=True``). Participants
+    are drawn from ``population``. Feedback stores live under ``workdir`` (a
+    temporary directory if None)."""
     if confidences.rule != config.interval_rule:
         confidences = confidences.with_rule(config.interval_rule)
-    profiles = sample_profiles(config.participants, config.seed)
-    result = StudyResult(config, profiles)
+    profiles = sample_profiles(config.participants, config.seed, population)
+    model = likert if likert is not None else LikertModel()
+    result = StudyResult(config, profiles, likert=model, population=population)
     total = config.participants * len(config.methods) * len(config.plates)
     study_id = f"sim-seed{config.seed}{'-hetero' if config.heterogeneity else ''}"
     if config.interval_rule != "paper":
@@ -358,18 +467,30 @@ def run_study(
                     embedder=embedder,
                     cache=False,
                 )
+                fatigue = QuestionCount()  # one per participant x method block
+                plates = counterbalanced(config.plates, k)
+                records: list[EpisodeRecord] = []
                 try:
-                    for plate_name in counterbalanced(config.plates, k):
-                        session = _Session(config, study_id, k, profile, block, method, plate_name)
-                        result.rows += session.run(pipeline, log)
+                    for plate_name in plates:
+                        session = _Session(
+                            config, study_id, k, profile, block, method, plate_name, population
+                        )
+                        rows, played = session.run(pipeline, log, fatigue)
+                        result.rows += rows
+                        records += played
                         done += 1
                         if progress is not None:
                             progress(done, total)
                 finally:
                     if store is not None:
                         store.close()
+                experience = block_experience(profile.id, method, block, plates, records)
+                result.blocks.append(experience)
                 if log is not None:
-                    log.questionnaire(profile.id, method, {}, study=study_id)
+                    (row,) = modelled_questionnaires([experience], model, seed=config.seed)
+                    log.questionnaire(
+                        profile.id, method, scores_of(row), study=study_id, modelled=True
+                    )
     return result
 
 
@@ -384,6 +505,7 @@ class _Session:
     block: int
     method: str
     plate: str
+    population: ParticipantModel = DEFAULT_MODEL
 
     @property
     def id(self) -> str:
@@ -392,7 +514,11 @@ class _Session:
     def rng_for(self, bite: int, stream: int) -> np.random.Generator:
         return bite_rng(self.config.seed, self.k, self.plate, bite, stream)
 
-    def run(self, pipeline: BiteAcquisition, log: SessionLog | None) -> list[BiteRow]:
+    def run(
+        self, pipeline: BiteAcquisition, log: SessionLog | None, fatigue: QuestionCount
+    ) -> tuple[list[BiteRow], list[EpisodeRecord]]:
+        """The plate's bite rows and episode records; ``fatigue`` carries on across
+        the block."""
         cfg = self.config
         pseed = plate_seed(cfg.seed, self.k, self.plate)
         plate = generate_plate(self.plate, pseed, items_per_food=cfg.items_per_food)
@@ -418,7 +544,7 @@ class _Session:
         bites = play_plate(
             pipeline,
             plate,
-            SimulatedBites(self.profile, self.rng_for, self.id, listener),
+            SimulatedBites(self.profile, self.rng_for, self.id, listener, self.population, fatigue),
             selector,
             algorithm,
             bites=cfg.bites_per_plate,
@@ -447,4 +573,4 @@ class _Session:
                 log.bite_outcome(self.id, b)
         if log is not None:
             log.end_session(self.id)
-        return rows
+        return rows, [b["record"] for b in bites]

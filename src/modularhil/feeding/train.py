@@ -1,12 +1,13 @@
 """Train the four offline backends on generated plates and write one weights file.
 
 Reproducible by construction: plate seeds and every random choice (pixel samples,
-box jitter, label corruption, initial weights, mini-batches, dropout masks) come
+box jitter, label corruption, disturbed plates, initial weights, mini-batches,
+dropout masks) come
 from one :class:`numpy.random.SeedSequence`, and training is single-process float64
 numpy (full-batch L-BFGS for the softmax regressions, seeded mini-batch Adam for
 the MLP), with no torch and no thread-order nondeterminism. Training plates use
 seeds from :data:`TRAIN_SEED_BASE` up, so calibration and tests can hold out seeds
-below it. The default run takes about 80 s on 2 cores and writes ~120 kB.
+below it. The default run takes about 3.5 CPU minutes and writes ~120 kB.
 
     python -m modularhil.feeding.train --seed 0 --out src/modularhil/data/feeding_offline.npz
 """
@@ -41,6 +42,7 @@ from modularhil.feeding.backends.offline import (
     softmax_arrays,
     standardiser,
 )
+from modularhil.feeding.dynamics import mid_meal
 from modularhil.feeding.execution import correct_parameters, right_skill
 from modularhil.feeding.foods import FOODS, PLATES, SKILLS
 from modularhil.feeding.plate import Plate, generate_plate
@@ -164,11 +166,24 @@ def fit_mlp(x: F64, y: F64, config: TrainConfig, rng: np.random.Generator) -> ML
 # --- training data --------------------------------------------------------------------
 
 
+TRAIN_DISTURBED = 0.5
+"""Share of training plates shown after a few failed attempts and bites (pushed,
+turned and broken items, uncovered piles), as the study's plates look mid-meal."""
+
+
 def training_plates(seed: int, plates: Sequence[str], n_plates: int) -> list[Plate]:
-    """``n_plates`` plates cycling over ``plates``, seeds >= TRAIN_SEED_BASE."""
+    """``n_plates`` plates cycling over ``plates``, seeds >= TRAIN_SEED_BASE; a
+    seeded :data:`TRAIN_DISTURBED` share of them mid-meal
+    (:func:`~modularhil.feeding.dynamics.mid_meal`)."""
     rng = np.random.default_rng(np.random.SeedSequence([seed, 0]))
     seeds = TRAIN_SEED_BASE + rng.integers(0, 2**31 - TRAIN_SEED_BASE, size=n_plates)
-    return [generate_plate(plates[i % len(plates)], int(s)) for i, s in enumerate(seeds)]
+    out = []
+    for i, s in enumerate(seeds):
+        plate = generate_plate(plates[i % len(plates)], int(s))
+        if rng.random() < TRAIN_DISTURBED:
+            plate = plate.with_scene(mid_meal(plate.scene, rng)) if plate.scene else plate
+        out.append(plate)
+    return out
 
 
 def _majority_food(plate: Plate, box: tuple[int, int, int, int], mask: ft.Mask) -> str | None:

@@ -3,12 +3,12 @@
 :func:`~modularhil.feeding.study.play_plate` plays bite after bite on a
 :class:`BiteWorld`: it observes the plate (:meth:`BiteWorld.observe`, one frame per
 observation), executes attempts through the world's executor, and tells the world
-how each bite ended. :class:`PlateWorld` is the simulated plate: its picture changes
-only when an item is eaten, so it never asks for a new frame within a bite
-(``renews`` False, the paper's setting). A robot's world (a ROS camera,
-:mod:`modularhil.ros.feeding_node`) takes a fresh frame after every attempt: the
-recovery loop then drops the answers about the old frame and runs every module
-again (:class:`~modularhil.recovery.RecoveryLoop`'s ``new_state``).
+how each bite ended. :class:`PlateWorld` is the simulated plate; like a robot's world
+(a ROS camera, :mod:`modularhil.ros.feeding_node`) it gives a fresh frame after
+every attempt (``renews``): a failed attempt may have pushed, turned or broken an
+item (:mod:`modularhil.feeding.dynamics`), and even an untouched plate is a new
+camera frame. The recovery loop then drops the answers about the old frame and
+runs every module again (:class:`~modularhil.recovery.RecoveryLoop`'s ``new_state``).
 """
 
 from __future__ import annotations
@@ -70,25 +70,37 @@ class BiteWorld(Protocol):
 
 class PlateWorld:
     """The simulated plate as a :class:`BiteWorld` (ground truth for the simulated
-    participants: :attr:`plate`)."""
+    participants: :attr:`plate`, always the plate as it is now). ``dynamic`` False:
+    the paper's static plate (one frame per bite; failures change nothing)."""
 
-    renews = False
-
-    def __init__(self, plate: Plate) -> None:
+    def __init__(self, plate: Plate, dynamic: bool = True) -> None:
         self.plate = plate
         self.name = plate.name
         self.foods = plate.foods
+        self.dynamic = dynamic
+        self.renews = dynamic
 
     def has_items(self) -> bool:
         return bool(self.plate.visible_items())
 
     def observe(self, bite: int, attempt: int) -> FrameHolder:
-        return FrameHolder(self.plate.image)
+        """The current frame: the plate after the attempts made so far."""
+        return FrameHolder(self.plate.image, {"frame": self.plate.frame})
+
+    def _changed(self, plate: Plate) -> None:
+        self.plate = plate
 
     def executor(
         self, bite: int, rng: np.random.Generator, images: Path | None, prefix: str
     ) -> PlateExecutor:
-        return PlateExecutor(self.plate, rng, images=images, prefix=prefix)
+        return PlateExecutor(
+            self.plate,
+            rng,
+            images=images,
+            prefix=prefix,
+            on_plate=self._changed,
+            dynamic=self.dynamic,
+        )
 
     def bite_done(self, success: bool, last: AttemptResult | None) -> None:
         if success and last is not None and last.item is not None:

@@ -7,8 +7,8 @@ events (each forward pass with confidences, query, answer, execution, outcome),
 written and committed as they happen, by episode (the ``bite`` column: episodes are
 bites in that study; a live session also keeps each answer in *received_answers*
 the moment it arrives); *bites* hold each episode's outcome; *questionnaires* the
-four Likert answers after each method block (NULL in a simulated study, which has no
-subjective scores); *frames* each camera frame a live robot's session saw (a PNG,
+four Likert answers after each method block (a simulated study's are modelled, not
+answered: ``modelled`` 1); *frames* each camera frame a live robot's session saw (a PNG,
 the aligned depth as zlib-compressed .npy, and where it came from), so a resume
 rebuilds the session from the log: a live camera cannot be replayed. Older files gain
 the empty table.
@@ -16,7 +16,9 @@ the empty table.
 The ``meta`` table holds the ``schema_version`` the file was written with
 (:data:`SCHEMA_VERSION`). A file written by a newer version of the code (a higher
 schema version) is refused with :class:`SchemaVersionError` before anything is read
-or written; an older one is read as it is.
+or written; an older one is read as it is, and migrated when opened for writing
+(:data:`MIGRATIONS`; version 2 added ``questionnaires.modelled``, 0 for the rows
+already there: they were real answers or empty).
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ from typing import Any
 
 from modularhil.events import Event
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 """The session-log format this code writes, and the newest it reads."""
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -96,9 +98,14 @@ CREATE TABLE IF NOT EXISTS questionnaires (
     subjective_success INTEGER CHECK (subjective_success BETWEEN 1 AND 5),
     satisfaction INTEGER CHECK (satisfaction BETWEEN 1 AND 5),
     at REAL NOT NULL,
+    modelled INTEGER NOT NULL DEFAULT 0,
     PRIMARY KEY (study, participant, method)
 );
 """
+MIGRATIONS: dict[int, tuple[str, str, str]] = {
+    2: ("questionnaires", "modelled", "INTEGER NOT NULL DEFAULT 0"),
+}
+"""version -> (table, column, definition) added by that version."""
 LIKERT = ("mental_physical_demand", "effort", "subjective_success", "satisfaction")
 
 
@@ -180,9 +187,18 @@ class SessionLog:
         self.db.execute("PRAGMA journal_mode=WAL")
         self.db.execute("PRAGMA synchronous=NORMAL")
         self.db.executescript(SCHEMA)
+        self._migrate()
         self.db.execute(
-            "INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),)
+            "INSERT OR REPLACE INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),)
         )
+
+    def _migrate(self) -> None:
+        """Bring an older file's tables up to :data:`SCHEMA_VERSION` (adding the
+        columns later versions added; the version check ran first)."""
+        for _version, (table, column, definition) in sorted(MIGRATIONS.items()):
+            have = {r[1] for r in self.db.execute(f"PRAGMA table_info({table})")}
+            if column not in have:
+                self.db.execute(f"ALTER TABLE {table} ADD COLUMN {column} {definition}")
 
     def close(self) -> None:
         self.db.close()
@@ -321,8 +337,10 @@ class SessionLog:
         method: str,
         scores: Mapping[str, int | None],
         study: str | None = None,
+        modelled: bool = False,
     ) -> None:
-        """The four Likert answers (1-5, or None where not asked) after a method block."""
+        """The four Likert answers (1-5, or None where not asked) after a method block;
+        ``modelled``: scores from a response model (a simulated study), not a person."""
         unknown = set(scores) - set(LIKERT)
         if unknown:
             raise ValueError(f"unknown questionnaire item {sorted(unknown)[0]!r}")
@@ -333,8 +351,10 @@ class SessionLog:
                 raise ValueError(f"{k} must be an integer from 1 to 5, got {v!r}")
             values.append(v)
         self.db.execute(
-            "INSERT OR REPLACE INTO questionnaires VALUES (?,?,?,?,?,?,?,?)",
-            (study or "", participant, method, *values, time.time()),
+            "INSERT OR REPLACE INTO questionnaires (study, participant, method, "
+            + ", ".join(LIKERT)
+            + ", at, modelled) VALUES (?,?,?,?,?,?,?,?,?)",
+            (study or "", participant, method, *values, time.time(), int(modelled)),
         )
 
     # -- reading -------------------------------------------------------------------

@@ -7,6 +7,11 @@ NULL, which is one group, "sessions"); heterogeneity sessions are a different st
 (the ``bites`` table) count, so a session still running contributes the bites it
 finished, and the report says how many sessions are incomplete. A questionnaire row
 belongs to the group whose sessions that participant ran with that method.
+
+Questionnaires a simulated study logged with ``modelled`` = 1 come from a response
+model, not from people: they are analysed apart from real answers (``subjective`` holds
+real answers only, ``modelled_subjective`` the modelled ones) and labelled
+"modelled (simulated participants), not data" in every table, chart and file.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ from typing import Any
 from modularhil.feeding.analysis.statistics import (
     ALPHA,
     METRICS,
+    MODELLED_LABEL,
     SUBJECTIVE,
     per_plate,
     subjective,
@@ -212,8 +218,17 @@ def analyse(group: Group) -> dict[str, Any]:
         [b["method"] for b in group.bites] + [q["method"] for q in group.questionnaires]
     )
     objective = summarise(group.bites, methods=methods)
-    answers = [q for q in group.questionnaires if any(q.get(x) is not None for x in SUBJECTIVE)]
-    subj = subjective(group.questionnaires, methods=methods)
+    real = [q for q in group.questionnaires if not q.get("modelled")]
+    modelled = [q for q in group.questionnaires if q.get("modelled")]
+    answers = [q for q in real if any(q.get(x) is not None for x in SUBJECTIVE)]
+    subj = subjective(real, methods=methods)
+    modelled_subj = None
+    if modelled:
+        modelled_subj = {
+            **subjective(modelled, methods=methods),
+            "modelled": True,
+            "label": MODELLED_LABEL,
+        }
     with_bites = {b["session"] for b in group.bites}
     incomplete = [s for s in group.sessions if s["status"] != "completed"]
     return {
@@ -236,8 +251,10 @@ def analyse(group: Group) -> dict[str, Any]:
         "bites": len(group.bites),
         "questionnaires": len(group.questionnaires),
         "answered_questionnaires": len(answers),
+        "modelled_questionnaires": len(modelled),
         "objective": objective,
         "subjective": subj,
+        "modelled_subjective": modelled_subj,
     }
 
 
@@ -331,6 +348,19 @@ def _charts(out: Path, name: str, result: Mapping[str, Any], single: bool) -> di
             formats=("pdf",),
         )
         charts["subjective"] = path.name
+    if result.get("modelled_subjective"):
+        path = bar_chart(
+            result["modelled_subjective"],
+            SUBJECTIVE,
+            out / f"subjective-modelled{suffix}.png",
+            f"{name}: subjective metrics, {MODELLED_LABEL} (Likert 1-5; mean ± sd, * p < {ALPHA})",
+            labels,
+            ymax=LIKERT_MAX,
+            ylabel="modelled Likert score (1-5)",
+            show_n=True,
+            formats=("pdf",),
+        )
+        charts["subjective_modelled"] = path.name
     return charts
 
 
@@ -358,20 +388,36 @@ def _write_tables(
             m = cells[key]
             done = status.get(key, set()) == {"completed"}
             per_rows.append([g.name, *key, counts[key], *(m[x] for x in METRICS), done])
-        for q in sorted(g.questionnaires, key=lambda q: (q["participant"], order[q["method"]])):
-            q_rows.append([g.name, q["participant"], q["method"], *(q.get(x) for x in SUBJECTIVE)])
+        for q in sorted(
+            g.questionnaires,
+            key=lambda q: (bool(q.get("modelled")), q["participant"], order[q["method"]]),
+        ):
+            q_rows.append(
+                [
+                    g.name,
+                    q["participant"],
+                    q["method"],
+                    *(q.get(x) for x in SUBJECTIVE),
+                    bool(q.get("modelled")),
+                ]
+            )
         obj, subj = res["objective"], res["subjective"]
         scopes = [("all", obj), *obj["plates"].items()]
         for plate, block in scopes:
             for m in res["methods"]:
                 for x in METRICS:
                     d = block["methods"][m][x]
-                    s_rows.append([g.name, m, plate, x, d["mean"], d["sd"], d["n"]])
-        for m in res["methods"]:
-            for x in SUBJECTIVE:
-                d = subj["methods"][m][x]
-                s_rows.append([g.name, m, "all", x, d["mean"], d["sd"], d["n"]])
-        for plate, block in [*scopes, ("all", subj)]:
+                    s_rows.append([g.name, m, plate, x, d["mean"], d["sd"], d["n"], False])
+        subjectives = [(subj, False)]
+        if res.get("modelled_subjective"):
+            subjectives.append((res["modelled_subjective"], True))
+        for block, modelled in subjectives:
+            for m in res["methods"]:
+                for x in SUBJECTIVE:
+                    d = block["methods"][m][x]
+                    s_rows.append([g.name, m, "all", x, d["mean"], d["sd"], d["n"], modelled])
+        tested = [(p, b, False) for p, b in scopes] + [("all", b, m) for b, m in subjectives]
+        for plate, block, modelled in tested:
             for t in block["tests"]:
                 t_rows.append(
                     [
@@ -384,6 +430,7 @@ def _write_tables(
                         t["statistic"],
                         t["p"],
                         t["significant"],
+                        modelled,
                     ]
                 )
     _write_csv(
@@ -391,9 +438,15 @@ def _write_tables(
         ["study", "participant", "method", "plate", "bites", *METRICS, "complete"],
         per_rows,
     )
-    _write_csv(out / "questionnaires.csv", ["study", "participant", "method", *SUBJECTIVE], q_rows)
     _write_csv(
-        out / "summary.csv", ["study", "method", "plate", "metric", "mean", "sd", "n"], s_rows
+        out / "questionnaires.csv",
+        ["study", "participant", "method", *SUBJECTIVE, "modelled"],
+        q_rows,
+    )
+    _write_csv(
+        out / "summary.csv",
+        ["study", "method", "plate", "metric", "mean", "sd", "n", "modelled"],
+        s_rows,
     )
     _write_csv(
         out / "tests.csv",
@@ -407,6 +460,7 @@ def _write_tables(
             "statistic",
             "p",
             "significant",
+            "modelled",
         ],
         t_rows,
     )
@@ -445,7 +499,8 @@ def _markdown(summary: Mapping[str, Any]) -> str:
         "participant's value is the mean over their plates of (1/B) sum over the plate's "
         f"B bites. Tests: two-sided Wilcoxon signed-rank between methods, pairing "
         f"participants, * p < {summary['alpha']}. Full tables: `summary.csv`, "
-        "`per_plate.csv`, `questionnaires.csv`, `tests.csv`, `summary.json`.",
+        "`per_plate.csv`, `questionnaires.csv`, `tests.csv`, `summary.json` (their "
+        f"`modelled` column marks rows {MODELLED_LABEL}).",
         "",
     ]
     for w in summary["warnings"]:
@@ -472,7 +527,12 @@ def _markdown(summary: Mapping[str, Any]) -> str:
             + ", ".join(g["plates"]),
             f"- {g['sessions']} sessions{incomplete}; {g['bites']} finished bites",
             f"- Questionnaires: {g['answered_questionnaires']} answered of "
-            f"{g['questionnaires']} logged",
+            f"{g['questionnaires']} logged"
+            + (
+                f"; {g['modelled_questionnaires']} of them {MODELLED_LABEL}"
+                if g.get("modelled_questionnaires")
+                else ""
+            ),
             "",
             "### Objective metrics (all plates)",
             "",
@@ -503,20 +563,40 @@ def _markdown(summary: Mapping[str, Any]) -> str:
                 ),
             )
         else:
+            lines += ["No questionnaire answers from people in this study.", ""]
+        msubj = g.get("modelled_subjective")
+        if msubj:
+            lines += [f"### Subjective metrics (Likert 1-5): {MODELLED_LABEL}", ""]
             lines += [
-                "No questionnaire answers in this study (the simulated one logs them empty).",
+                "These scores come from the Likert response model of the simulated "
+                "participants (docs/participant-model.md), not from people"
+                + (
+                    "; this study also holds real answers, analysed apart above"
+                    if g["answered_questionnaires"]
+                    else ""
+                )
+                + ".",
                 "",
             ]
+            lines += _table(
+                ["Method", *(f"{METRIC_NAMES[x]} (modelled)" for x in SUBJECTIVE)],
+                (
+                    [labels[m], *(cell(msubj["methods"][m][x]) for x in SUBJECTIVE)]
+                    for m in g["methods"]
+                ),
+            )
         tests = list(obj["tests"]) + (
             list(g["subjective"]["tests"]) if g["answered_questionnaires"] else []
         )
+        tests += [{**t, "modelled": True} for t in (msubj["tests"] if msubj else [])]
         if tests:
             lines += ["### Tests (all plates; per plate in `tests.csv`)", ""]
             lines += _table(
                 ["Metric", "Methods", "n", "W", "p"],
                 (
                     [
-                        METRIC_NAMES[t["metric"]],
+                        METRIC_NAMES[t["metric"]]
+                        + (f", {MODELLED_LABEL}" if t.get("modelled") else ""),
                         f"{labels[t['a']]} vs {labels[t['b']]}",
                         str(t["n"]),
                         "" if t["statistic"] is None else f"{t['statistic']:g}",
@@ -527,5 +607,10 @@ def _markdown(summary: Mapping[str, Any]) -> str:
             )
         for kind_name, png in g["charts"].items():
             pdf = Path(png).with_suffix(".pdf").name
-            lines += [f"![{kind_name} metrics]({png})", "", f"[{pdf}]({pdf})", ""]
+            alt = (
+                f"subjective metrics, {MODELLED_LABEL}"
+                if kind_name == "subjective_modelled"
+                else f"{kind_name} metrics"
+            )
+            lines += [f"![{alt}]({png})", "", f"[{pdf}]({pdf})", ""]
     return "\n".join(lines)

@@ -11,7 +11,10 @@ null when every paired difference is zero (docs/semantics.md#study-json).
 
 The subjective metrics are the four Likert answers (1-5) a participant gives once per
 method block; :func:`subjective` treats them the same way (an unanswered item, NULL
-in the log, counts for nobody, so n may differ between items).
+in the log, counts for nobody, so n may differ between items). A simulated study's
+questionnaires come from a response model (:mod:`modularhil.feeding.likert`): they are
+labelled :data:`MODELLED_LABEL` wherever they are shown, and never pooled with real
+answers.
 """
 
 from __future__ import annotations
@@ -27,6 +30,8 @@ import numpy as np
 METRICS = ("queries_per_plate", "executions_per_plate", "successful_bites_per_plate")
 SUBJECTIVE = ("mental_physical_demand", "effort", "subjective_success", "satisfaction")
 ALPHA = 0.05
+MODELLED_LABEL = "modelled (simulated participants), not data"
+"""How modelled questionnaire scores are labelled wherever they appear."""
 
 
 def per_plate(rows: Iterable[Mapping[str, Any]]) -> dict[tuple[str, str, str], dict[str, float]]:
