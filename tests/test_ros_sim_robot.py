@@ -22,8 +22,7 @@ import numpy as np
 import pytest
 from rostools import PYTHON, TESTS, Master, free_port, read_json_lines, requires_ros
 
-from modularhil.feeding.execution import correct_parameters
-from modularhil.feeding.foods import FOODS
+from modularhil.feeding.execution import correct_parameters, right_skill
 from modularhil.feeding.plate import generate_plate
 from modularhil.feeding.study import plate_seed
 from modularhil.ros.middleware import MasterLost, master_pid
@@ -60,7 +59,7 @@ def _request(robot: SimRobot, rid: str = "b1-a1", index: int | None = None) -> d
     p = correct_parameters(plate, item)
     return {
         "id": rid,
-        "skill": FOODS[item.food].skill,
+        "skill": right_skill(plate, item),
         "food": item.food,
         "box": list(item.bbox),
         "keypoints": [[p[0], p[1]], [p[2], p[3]]],
@@ -187,9 +186,35 @@ def test_execute_removes_an_acquired_item(robot: SimRobot) -> None:
     assert len(sim.plate.visible_items()) == before - 1
     assert sim.plate.items[item].visible == 0
     assert sim.replied("b1-a1") == {**reply, "repeated": True}
+    # the same box again: the item is gone (what it covered may show through now)
     miss = sim.execute(parse_request({**data, "id": "again"}), 6.0)
-    assert miss["success"] is False and miss["reason"] == "the box holds no food item"
+    assert miss["success"] is False and miss["reason"] != "acquired"
     assert sim.executed == 2
+
+
+def test_a_failed_attempt_changes_the_plate_as_the_plate_world_does(robot: SimRobot) -> None:
+    """The sim robot applies the plate world's dynamics after a failure, with the
+    attempt's own seeded generator: the same request on the same plate gives the same
+    next frame, and over a few seeds some failure moves, turns or splits an item."""
+    from modularhil.feeding.execution import execute_attempt, plate_after_failure
+
+    changed = 0
+    for seed in range(8):
+        sim = SimRobot.for_plate("savory-salad", seed, residual=0.0)
+        data = _request(sim)
+        wrong = {**data, "skill": "twirl"}  # the wrong skill touches the item and fails
+        request = parse_request(wrong)
+        before = sim.plate
+        reply = sim.execute(request, 1.0)
+        assert reply["success"] is False
+        rng = attempt_rng(seed, 1)
+        result = execute_attempt(
+            before, request.food, request.box, request.skill, request.params, rng, 0.0
+        )
+        expected, _ = plate_after_failure(before, result, request.skill, request.params, rng)
+        assert np.array_equal(sim.plate.image, expected.image)
+        changed += not np.array_equal(sim.plate.labels, before.labels)
+    assert changed >= 1
 
 
 def test_attempt_rng_is_seeded_by_seed_and_counter() -> None:

@@ -29,7 +29,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from modularhil.feeding.foods import FOODS, PIECE_SCALE, SKILLS
-from modularhil.feeding.plate import ItemState, Scene
+from modularhil.feeding.scene import ItemState, Scene
 
 Params = tuple[float, float, float, float]
 

@@ -152,6 +152,22 @@ def _four(values: Sequence[Any]) -> tuple[float, float, float, float]:
     return a, b, c, d
 
 
+def plate_after_failure(
+    plate: Plate,
+    result: AttemptResult,
+    skill: str,
+    params: Params | None,
+    rng: np.random.Generator,
+) -> tuple[Plate, str]:
+    """The next frame after the failed attempt ``result`` (the plate pushed, turned or
+    split by :func:`~modularhil.feeding.dynamics.after_failure`, drawn from ``rng``,
+    then rendered) and what happened to it; a plate without a scene stays as it is."""
+    if plate.scene is None:
+        return plate, "nothing"
+    scene, outcome = after_failure(plate.scene, result.kind, result.item, skill, params, rng)
+    return plate.with_scene(scene), outcome
+
+
 class PlateExecutor:
     """The :class:`~modularhil.recovery.Executor` of the plate world: runs the action
     module's output (food, box, skill, params) with :func:`execute_attempt`, keeps
@@ -205,11 +221,10 @@ class PlateExecutor:
         if result.success:
             self.outcomes.append("acquired")
         elif self.dynamic and self.plate.scene is not None:
-            scene, outcome = after_failure(
-                self.plate.scene, result.kind, result.item, str(skill or ""), p, self.rng
+            self.plate, outcome = plate_after_failure(
+                self.plate, result, str(skill or ""), p, self.rng
             )
             self.outcomes.append(outcome)
-            self.plate = self.plate.with_scene(scene)
             if self.on_plate is not None:
                 self.on_plate(self.plate)
         return result.success

@@ -38,7 +38,7 @@ import numpy.typing as npt
 from modularhil.feeding.foods import FOODS
 
 if TYPE_CHECKING:
-    from modularhil.feeding.plate import ItemState, Scene, Setting, Smear, Utensil
+    from modularhil.feeding.scene import ItemState, Scene, Setting, Smear, Utensil
 
 F32 = npt.NDArray[np.floating[Any]]
 """Float arrays (float32 in practice: every array the renderer makes is float32)."""

@@ -5,8 +5,10 @@
 publishes the seeded plate (:func:`~modularhil.feeding.plate.generate_plate`) as a
 RealSense-like camera would, and answers attempt requests with the plate world's own
 outcome model (:func:`~modularhil.feeding.execution.execute_attempt`); an acquired
-item leaves the plate and the next frame shows it gone. docs/ros-sim-robot.md
-documents the topics and messages.
+item leaves the plate and the next frame shows it gone, and a failed attempt may push,
+turn or split what it touched (the plate world's dynamics,
+:func:`~modularhil.feeding.execution.plate_after_failure`), as the next frame shows.
+docs/ros-sim-robot.md documents the topics and messages.
 
 Everything but :func:`run_node` is plain Python (the depth and camera model, request
 parsing, the attempt rules, the serving loop over a small :class:`RobotIO`), so it
@@ -30,7 +32,12 @@ from typing import Any, Protocol
 import numpy as np
 import numpy.typing as npt
 
-from modularhil.feeding.execution import RESIDUAL_FAILURE, Params, execute_attempt
+from modularhil.feeding.execution import (
+    RESIDUAL_FAILURE,
+    Params,
+    execute_attempt,
+    plate_after_failure,
+)
 from modularhil.feeding.plate import Box, Plate, generate_plate
 from modularhil.feeding.study import plate_seed
 from modularhil.ros.images import CameraInfo
@@ -247,17 +254,23 @@ class SimRobot:
         when the outcome takes effect); a successful attempt takes its item off the
         plate."""
         self.executed += 1
+        rng = attempt_rng(self.seed, self.executed)
         result = execute_attempt(
             self.plate,
             request.food,
             request.box,
             request.skill,
             request.params,
-            attempt_rng(self.seed, self.executed),
+            rng,
             self.residual,
         )
         if result.success and result.item is not None:
             self.plate = self.plate.without(result.item)
+            self._depth = None
+        elif not result.success:  # the attempt pushed, turned or split what it touched
+            self.plate, _ = plate_after_failure(
+                self.plate, result, request.skill, request.params, rng
+            )
             self._depth = None
         reply = {
             "id": request.id,
