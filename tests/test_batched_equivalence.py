@@ -11,8 +11,8 @@ text's form that may ask nobody). For every trial they compare every field of th
 :class:`~modularhil.driver.Outcome` and of its five metrics between the batched path
 (``play_trials``, which batches these pairs) and ``drive`` over a
 :class:`~modularhil.sim.episode.LogicEpisode` -- except Computation Time, the only
-non-deterministic field (wall time; the batched engine also splits each lockstep
-step's time evenly over its trials). Query Cost is compared within 1e-12 (relative),
+non-deterministic field (wall time: both paths time each trial alone, but no two
+runs agree). Query Cost is compared within 1e-12 (relative),
 every other field exactly, type included.
 """
 

@@ -233,7 +233,11 @@ def reproduce(
         str | None, typer.Option(help="Dask scheduler address for --executor dask.")
     ] = None,
     workers: Annotated[
-        int | None, typer.Option(min=1, help="Local worker processes (default: all cores).")
+        int | None,
+        typer.Option(
+            min=1,
+            help="Local worker processes (default: all cores; at most 4 per core).",
+        ),
     ] = None,
     beyond: Annotated[
         bool | None,
@@ -253,11 +257,16 @@ def reproduce(
 
     from modularhil.experiments.reproduce import figure_names
     from modularhil.experiments.reproduce import reproduce as run
+    from modularhil.experiments.runner import check_workers
 
     try:
         figure_names(only)
     except ValueError as e:
         raise fail(str(e)) from None
+    try:
+        check_workers(workers)
+    except ValueError as e:
+        raise fail(f"--{e}") from None
     if executor not in ("local", "dask"):
         raise fail(f"unknown executor {executor!r} (choose from local, dask)")
     if executor == "dask" and not scheduler:

@@ -518,10 +518,11 @@ docs/semantics.md#reference-defects; they explain most differences from the pape
   query edge on the cheapest path, following the paper's figures; it runs at every N.
 - **N counts the state**: N = 10 means nine queryable modules; Total Timesteps counts every query and
   every execution, the successful one included (as in the figures).
-- **Computation Time** comes from the batched engine: the selector and algorithm time of each
-  lockstep step over all trials of a cell is split evenly over the trials in that step, so trials that
-  outlast the others carry more of the fixed per-call overhead. Values are microseconds per trial and
-  noisy at that scale; they are not comparable with the reference's per-trial timings.
+- **Computation Time** is each trial's own: the wall time its selector and querying algorithm spend
+  deciding (building the selector's view included, answers and executions not), summed over the
+  episode. The batched engine gives every other metric; each trial is also played on its own through
+  the one-episode loop, which times its own calls (and must play the same episode). Values are tens of
+  microseconds per trial and noisy at that scale (one run's median moves under load).
 - **Answers** are the module's correct output for its current inputs; a new answer invalidates the
   answers of every descendant, which may be asked again (this is why Query-For-All with GraphQuery
   can re-ask downstream modules and run into the horizon at large N).

@@ -23,7 +23,7 @@ from modularhil.experiments.checks import build_report
 from modularhil.experiments.claims import TIMING_CELLS
 from modularhil.experiments.figures import Summary, draw_all
 from modularhil.experiments.grids import FIGURE_NAMES, BeyondGrid, cells_for
-from modularhil.experiments.runner import Progress, run_cells
+from modularhil.experiments.runner import Progress, check_workers, run_cells
 from modularhil.experiments.store import summarise, write_atomic_csv, write_atomic_parquet
 from modularhil.experiments.timing import repeated_timing
 from modularhil.pool import run_jobs
@@ -84,6 +84,7 @@ def reproduce(
     its figure and its report section (:mod:`modularhil.experiments.beyond`).
     """
     names = figure_names(only)
+    check_workers(workers)  # before anything is written
     cells = cells_for(names)
     if total is not None:
         total(len(cells))

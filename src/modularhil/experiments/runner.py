@@ -28,6 +28,26 @@ Progress = Callable[[int], None]
 
 EXECUTORS = ("local", "dask")
 
+WORKERS_PER_CPU = 4
+"""Local worker processes allowed per core: beyond a few per core, more processes only
+add memory and start-up time (each cell is CPU-bound)."""
+
+
+def max_workers() -> int:
+    """The most local worker processes a run may ask for (:data:`WORKERS_PER_CPU` per core)."""
+    return WORKERS_PER_CPU * (os.cpu_count() or 1)
+
+
+def check_workers(workers: int | None) -> None:
+    """Refuse a worker count below 1 or above :func:`max_workers` (None: all cores)."""
+    if workers is None:
+        return
+    if workers < 1 or workers > max_workers():
+        raise ValueError(
+            f"workers must be 1 to {max_workers()} ({WORKERS_PER_CPU} per core on "
+            f"{os.cpu_count() or 1} cores), got {workers}"
+        )
+
 
 def cell_path(out_dir: Path, cell: Cell, trials: int, seed: int) -> Path:
     return out_dir / "cells" / f"{cell_key(cell[0], cell[1], trials, seed)}.parquet"
@@ -56,6 +76,7 @@ def run_cells(
         raise ValueError("trials must be >= 1")
     if executor not in EXECUTORS:
         raise ValueError(f"unknown executor {executor!r} (choose from {', '.join(EXECUTORS)})")
+    check_workers(workers)
     out_dir = Path(out_dir)
     for stale in (out_dir / "cells").glob("*.tmp*"):  # torn writes of a killed run
         stale.unlink(missing_ok=True)

@@ -4,21 +4,22 @@ One run's per-trial median moves by several times under load on a shared machine
 (microseconds per trial), so a claim that compares two methods' Computation Time
 would flip between runs with the same seed. :func:`repeated_timing` replays the cells
 a claim compares several times and keeps, per method, the minimum of the per-trial
-medians: the run least disturbed by other processes.
+medians: the run least disturbed by other processes. Each replay measures exactly as
+the grid does (:func:`~modularhil.sim.engine.play_trials`: every trial's own selector
+and algorithm time); the trials are sampled once.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import asdict
 from typing import Any
 
 import numpy as np
 
-from modularhil.experiments.cells import play_world
 from modularhil.experiments.figures import Summary
 from modularhil.method import Method
-from modularhil.sim.generator import WorldSetting
+from modularhil.sim.engine import LogicTrial, horizon_for, play_trials
+from modularhil.sim.generator import WorldSetting, sample_trial
 
 REPEATS = 5
 """Replays of every timed cell (the grid's own run is not one of them)."""
@@ -36,10 +37,12 @@ def repeated_timing(
         groups.setdefault(w, []).append(m)
     best: dict[tuple[Any, ...], float] = {}
     for w, methods in groups.items():
+        lts = [LogicTrial(sample_trial(w, seed, k)) for k in range(trials)]
+        built = [(m, *m.build()) for m in methods]
         for _ in range(repeats):
-            cols = play_world(asdict(w), [m.to_dict() for m in methods], trials, seed)
-            for m, col in zip(methods, cols, strict=True):
-                t = float(np.median(col["computation_time_s"]))
+            for m, sel, alg in built:
+                outcomes = play_trials(lts, sel, alg, horizon_for(w), evidence=m.evidence)
+                t = float(np.median([o.computation_time_s for o in outcomes]))
                 key = Summary.key(w, m)
                 best[key] = min(best.get(key, t), t)
     return best

@@ -7,8 +7,10 @@ exactly the state machine of :func:`modularhil.driver.drive`; only answers (rare
 are applied trial by trial, through the same :class:`LogicEpisode` code as the
 per-trial engine. Results equal the per-trial engine's (the tests check this).
 
-Computation Time: the batch's selector and algorithm time of each lockstep step is
-split evenly over the trials that took part in that step.
+Computation Time is not measured here (its Outcomes carry NaN): one array call
+decides for many trials at once, so no share of it is any one trial's own time.
+:func:`modularhil.sim.engine.play_trials` takes each trial's own from
+:mod:`modularhil.sim.decision_time`.
 
 Only the built-in selectors and algorithms are batched; anything else runs through
 the per-trial engine (:func:`supports` tells which).
@@ -17,7 +19,6 @@ the per-trial engine (:func:`supports` tells which).
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -230,7 +231,8 @@ def run_batch(
     algorithm: QueryingAlgorithm,
     horizon: int,
 ) -> list[Outcome]:
-    """Play every trial with one method in lockstep; one Outcome per trial."""
+    """Play every trial with one method in lockstep; one Outcome per trial (Computation
+    Time NaN: see the module's docstring)."""
     n_trials = len(trials)
     if n_trials == 0:
         return []
@@ -248,8 +250,6 @@ def run_batch(
     failed = np.zeros(n_trials, dtype=np.int64)
     qcost = [0.0] * n_trials
     success = np.zeros(n_trials, dtype=bool)
-    compute = np.zeros(n_trials)
-    clock = time.perf_counter
 
     def execute(rows: I) -> None:
         ok = last[rows]
@@ -272,7 +272,6 @@ def run_batch(
         to_execute = np.flatnonzero(live & (phase == EXECUTE))
         rows = np.flatnonzero(live & (phase == SELECT))
         if rows.size:
-            tic = clock()
             m = select_rows(selector, b, rows)
             has = m >= 0
             go = np.zeros(rows.size, dtype=bool)
@@ -280,7 +279,6 @@ def run_batch(
                 go[has] = ask_rows(
                     algorithm, b, rows[has], m[has], executions[rows[has]], round_q[rows[has]]
                 )
-            compute[rows] += (clock() - tic) / rows.size
             q_rows, q_mods = rows[go], m[go]
             for r, mod in zip(q_rows.tolist(), q_mods.tolist(), strict=True):
                 ep = eps[r]
@@ -293,9 +291,7 @@ def run_batch(
                 t[q_rows] += 1
                 queries[q_rows] += 1
                 round_q[q_rows] += 1
-                tic = clock()
                 stop = stop_rows(algorithm, b, q_rows)
-                compute[q_rows] += (clock() - tic) / q_rows.size
                 phase[q_rows] = np.where(stop, EXECUTE, SELECT)
             to_execute = np.concatenate([to_execute, rows[~go]])
         if to_execute.size:
@@ -311,7 +307,7 @@ def run_batch(
             executions=int(executions[r]),
             failed_attempts=int(failed[r]),
             query_cost=qcost[r],
-            computation_time_s=float(compute[r]),
+            computation_time_s=math.nan,
             timesteps=int(t[r]),
         )
         for r in range(n_trials)

@@ -4,7 +4,9 @@ One trial is played by a :class:`~modularhil.sim.episode.LogicEpisode` (the
 logic-gate world in flat arrays, driven by the same :func:`~modularhil.driver.drive`
 as the real-robot loop); :func:`play_trials` plays many trials of one cell with one
 method, batched (:mod:`modularhil.sim.batched`) when it can, and :func:`run_trials`
-samples and plays a cell. :class:`LogicTrial`, :class:`LogicEpisode` and
+samples and plays a cell. Computation Time is always each trial's own, measured one
+episode at a time (:mod:`modularhil.sim.decision_time`), whichever path gives the
+other metrics. :class:`LogicTrial`, :class:`LogicEpisode` and
 :class:`HistoryWorkload` live in :mod:`modularhil.sim.episode` and are re-exported.
 """
 
@@ -16,10 +18,11 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from modularhil.driver import METRICS, Outcome, drive
+from modularhil.driver import METRICS, Outcome
 from modularhil.querying import QueryingAlgorithm
 from modularhil.selectors.base import ModuleSelector
 from modularhil.sim.batched import run_batch, supports
+from modularhil.sim.decision_time import timed_episode, with_own_time
 from modularhil.sim.episode import HistoryWorkload, LogicEpisode, LogicTrial
 from modularhil.sim.evidence_episode import play_evidence
 from modularhil.sim.generator import WorldSetting, sample_trial
@@ -64,12 +67,19 @@ def play_trials(
     """Outcomes of playing each trial with one method: with the evidence-aware option
     (:func:`modularhil.sim.evidence_episode.play_evidence`) when ``evidence``; else
     batched when the pair has a batched form (:mod:`modularhil.sim.batched`) and costs
-    are static; else one episode at a time."""
+    are static; else one episode at a time. Either way each trial's Computation Time is
+    its own selector and algorithm time, from playing it alone
+    (:func:`~modularhil.sim.decision_time.timed_episode`); the batched path checks that
+    this replay played the same episode."""
     if evidence:
         return [play_evidence(lt, selector, algorithm, horizon, workload) for lt in trials]
     if workload is None and supports(selector, algorithm):
-        return run_batch(trials, selector, algorithm, horizon)
-    return [drive(LogicEpisode(lt, workload), selector, algorithm, horizon) for lt in trials]
+        batched = run_batch(trials, selector, algorithm, horizon)
+        return [
+            with_own_time(b, timed_episode(lt, selector, algorithm, horizon))
+            for b, lt in zip(batched, trials, strict=True)
+        ]
+    return [timed_episode(lt, selector, algorithm, horizon, workload).outcome for lt in trials]
 
 
 def run_trials(
