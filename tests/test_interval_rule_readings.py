@@ -223,7 +223,7 @@ def test_study_one_sided_runs_and_differs_where_a_score_lies_above_i_top(tmp_pat
             methods=("never",),
             participants=1,
             bites_per_plate=2,
-            seed=2,  # seed 0 and 1: no score beyond I_top in two bites
+            seed=5,  # seeds 0 to 4: no score beyond I_top in two bites
             interval_rule=rule,
         )
         db = tmp_path / f"{rule}.sqlite"
