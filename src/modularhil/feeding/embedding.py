@@ -34,12 +34,17 @@ class FoodEmbedder(Embedder):
     def embed_image(self, image: npt.ArrayLike) -> F32:
         """A plate image's food colours (all its pixels' if it shows too little food)."""
         from modularhil.feeding.features import image_foreground, relative_colour
+        from modularhil.feeding.frame_cache import PATH
 
-        img = np.asarray(image)
-        mask, plate = image_foreground(img.astype(np.uint8))
+        img = np.asarray(image).astype(np.uint8)
+        mask, plate = image_foreground(img)  # the frame's, shared with M1 and M2
         if int(mask.sum()) < self.min_food_pixels:
             mask = np.ones(img.shape[:2], dtype=bool)
-        rel = np.clip(relative_colour(img.astype(np.uint8), plate)[mask], 0.0, 0.999)
+        if PATH.windows:  # the same division, at the selected pixels only
+            rel = img[mask].astype(np.float64) / np.maximum(plate[mask], 1.0)
+        else:
+            rel = relative_colour(img, plate)[mask]
+        rel = np.clip(rel, 0.0, 0.999)
         b = self.bins
         q = (rel * b).astype(int)
         codes = (q[:, 0] * b + q[:, 1]) * b + q[:, 2]

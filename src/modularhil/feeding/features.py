@@ -17,10 +17,13 @@ plate saturates at 255 they vanish, as they would for a real camera.
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 import numpy.typing as npt
 from scipy import ndimage
+
+from modularhil.feeding.frame_cache import FRAMES, PATH
 
 U8 = npt.NDArray[np.uint8]
 F64 = npt.NDArray[np.float64]
@@ -62,26 +65,18 @@ def plate_disc(shape: tuple[int, int], shrink: float = 3.0) -> Mask:
     return out
 
 
-def plate_colour_map(image: U8) -> F64:
-    """The plate's colour under this image's lighting at every pixel, (h, w, 3).
-
-    Lighting varies linearly in x, so each channel is a line fit to the column means
-    of the smooth, unsaturated plate pixels (refitted without outlying columns),
-    then clipped at 255 as the camera clips.
-    """
-    h, w = image.shape[:2]
-    img = image.astype(np.float64)
-    smooth = plate_disc((h, w)) & (local_std(img.mean(axis=2)) < SMOOTH_STD)
-    ys, xs = np.nonzero(smooth)
+def _colour_rows(image: U8, ys: npt.NDArray[np.intp], xs: npt.NDArray[np.intp]) -> F64:
+    """The plate colour of every column (w, 3) from the smooth plate pixels (ys, xs)."""
+    w = image.shape[1]
     xn = (np.arange(w, dtype=np.float64) - w / 2) / w
-    out = np.empty((h, w, 3))
+    out = np.empty((w, 3))
     for c in range(3):
-        values = img[ys, xs, c]
+        values = image[ys, xs, c].astype(np.float64)
         keep = values < 254.5
         count = np.bincount(xs[keep], minlength=w).astype(np.float64)
         cols = count >= 3
         if cols.sum() < 10:
-            out[..., c] = 255.0 if values.size >= 50 else PLATE_RGB[c]
+            out[:, c] = 255.0 if values.size >= 50 else PLATE_RGB[c]
             continue
         total = np.bincount(xs[keep], weights=values[keep], minlength=w)
         x, v, wt = xn[cols], total[cols] / count[cols], np.sqrt(count[cols])
@@ -89,7 +84,26 @@ def plate_colour_map(image: U8) -> F64:
         good = np.abs(np.polyval(coef, x) - v) < 4.0
         if good.sum() >= 10:
             coef = np.polyfit(x[good], v[good], 1, w=wt[good])
-        out[..., c] = np.clip(np.polyval(coef, xn), 0.0, 255.0)[None, :]
+        out[:, c] = np.clip(np.polyval(coef, xn), 0.0, 255.0)
+    return out
+
+
+def plate_colour_map(image: U8) -> F64:
+    """The plate's colour under this image's lighting at every pixel, (h, w, 3).
+
+    Lighting varies linearly in x, so each channel is a line fit to the column means
+    of the smooth, unsaturated plate pixels (refitted without outlying columns),
+    then clipped at 255 as the camera clips. The colour is the same down a column,
+    so the windowed path returns a read-only broadcast of one row (same values).
+    """
+    if PATH.windows:
+        return _plate_map_windowed(image, _well_texture(image))
+    h, w = image.shape[:2]
+    img = image.astype(np.float64)
+    smooth = plate_disc((h, w)) & (local_std(img.mean(axis=2)) < SMOOTH_STD)
+    ys, xs = np.nonzero(smooth)
+    out = np.empty((h, w, 3))
+    out[:] = _colour_rows(image, ys, xs)[None, :, :]
     return out
 
 
@@ -127,9 +141,150 @@ def foreground(image: U8, plate: F64, region: Mask | None = None) -> Mask:
 
 
 def image_foreground(image: U8) -> tuple[Mask, F64]:
-    """The foreground of a whole plate image and the plate colour map it used."""
+    """The foreground of a whole plate image and the plate colour map it used.
+
+    Computed once per frame (:data:`~modularhil.feeding.frame_cache.FRAMES`; the
+    arrays are shared and read-only) and, on the windowed path, only over the well."""
+    if not PATH.windows:
+        return FRAMES.get(image, "image_foreground", lambda: _image_foreground_reference(image))
+    return FRAMES.get(image, "image_foreground", lambda: _image_foreground_windowed(image))
+
+
+def _image_foreground_reference(image: U8) -> tuple[Mask, F64]:
+    """:func:`image_foreground` over the full frame (the reference computation)."""
     plate = plate_colour_map(image)
     return foreground(image, plate, plate_disc(image.shape[:2])), plate
+
+
+# --- the windowed path: the same bits, computed over the plate's well only ----------
+#
+# Everything :func:`image_foreground` and :func:`pixel_features_at` return depends
+# only on pixels inside the well's bounding box (the region mask is False outside it)
+# or inside the foreground's bounding box, plus a filter's reach. Elementwise steps
+# are simply evaluated on that window. Two things need care to stay bit-identical:
+#
+# - ``ndimage.uniform_filter`` runs a running sum along each line, starting at the
+#   line's first pixel, so the rounding of a value depends on where its line starts:
+#   a filter over a window cut out of the frame gives (slightly) different bits. So
+#   each 1-D pass keeps its lines' starts: the pass down the columns (axis 0, done
+#   first, as uniform_filter does) runs over rows [0, y1 + r) of the columns
+#   [0, x1 + r); the pass along the rows (axis 1) only over the rows wanted, from
+#   column 0. Ends are cut at the reach r = size // 2 past the window, where a cut
+#   line's running sum has not yet used the cut pixels (nor the reflected border).
+# - the opening and the hole filling are exact binary operations. The mask is False
+#   outside the well's box B, the opening is contained in the mask and the filled
+#   holes are enclosed by it, so both stay inside B; padding B with a ring of False
+#   (2 pixels: more than the 3 x 3 structure's reach) gives the frame's result on B:
+#   the erosion sees False beyond B either way (in the frame the pixels are False,
+#   at the frame's edge border_value is False), and the ring, like the frame
+#   outside B, is background connected to the border.
+#
+# Per-channel reductions over the last axis are written as elementwise maxima and
+# minima (exact), integer channel sums (exact) or the same ``mean`` on one row of
+# the plate map (the map is constant down a column). tests/test_frame_cache.py
+# checks every piece against the reference with np.array_equal on rendered frames.
+
+WELL_MARGIN = 2
+"""False pixels around the well's box for the windowed opening and hole filling."""
+
+
+@lru_cache(maxsize=8)
+def _well(shape: tuple[int, int]) -> tuple[Mask, tuple[int, int, int, int]]:
+    """The well mask of a frame shape (read-only) and its box (y0, y1, x0, x1)."""
+    disc = plate_disc(shape)
+    disc.setflags(write=False)
+    rows, cols = np.nonzero(disc.any(axis=1))[0], np.nonzero(disc.any(axis=0))[0]
+    if rows.size == 0:
+        return disc, (0, 0, 0, 0)
+    return disc, (int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1)
+
+
+def _channel_mean(img: F64) -> F64:
+    """``img.mean(axis=2)`` for integer-valued colours (the sum is exact)."""
+    out: F64 = (img[..., 0] + img[..., 1] + img[..., 2]) / 3.0
+    return out
+
+
+def _reach(box: tuple[int, int, int, int], size: int, shape: tuple[int, ...]) -> tuple[int, int]:
+    """The rows and columns [0, ye) x [0, xe) a ``size`` filter needs for ``box``."""
+    _, y1, _, x1 = box
+    r = size // 2
+    return min(shape[0], y1 + r), min(shape[1], x1 + r)
+
+
+def _uniform_window(top_left: F64, size: int, box: tuple[int, int, int, int]) -> F64:
+    """``uniform_filter(a, (size, size, 1...))[y0:y1, x0:x1]`` bit for bit, from
+    ``top_left`` = ``a[:ye, :xe]`` (see :func:`_reach`)."""
+    y0, y1, x0, x1 = box
+    down = ndimage.uniform_filter1d(top_left, size, axis=0)
+    across: F64 = ndimage.uniform_filter1d(down[y0:y1], size, axis=1)
+    return across[:, x0:x1]
+
+
+def _local_std_window(grey_top_left: F64, size: int, box: tuple[int, int, int, int]) -> F64:
+    """``local_std(grey, size)[y0:y1, x0:x1]`` bit for bit (see :func:`_uniform_window`)."""
+    mean = _uniform_window(grey_top_left, size, box)
+    sq = _uniform_window(grey_top_left * grey_top_left, size, box)
+    out: F64 = np.sqrt(np.maximum(sq - mean * mean, 0.0))
+    return out
+
+
+def _well_texture(image: U8) -> F64:
+    """``local_std(grey)`` on the well's box: what the plate fit and the foreground
+    both use (the reference computes it twice)."""
+    box = _well((image.shape[0], image.shape[1]))[1]
+    ye, xe = _reach(box, 3, image.shape)
+    return _local_std_window(_channel_mean(image[:ye, :xe].astype(np.float64)), 3, box)
+
+
+def _plate_map_windowed(image: U8, texture: F64) -> F64:
+    """:func:`plate_colour_map` from the well's texture: a read-only broadcast row."""
+    h, w = image.shape[:2]
+    disc, (y0, y1, x0, x1) = _well((h, w))
+    smooth = disc[y0:y1, x0:x1] & (texture < SMOOTH_STD)
+    ys, xs = np.nonzero(smooth)  # row-major, as over the whole frame: same order
+    rows = _colour_rows(image, ys + y0, xs + x0)
+    out: F64 = np.broadcast_to(rows[None, :, :], (h, w, 3))
+    return out
+
+
+def _image_foreground_windowed(image: U8) -> tuple[Mask, F64]:
+    """:func:`_image_foreground_reference` over the well's box (same bits)."""
+    h, w = image.shape[:2]
+    texture = _well_texture(image)
+    plate = _plate_map_windowed(image, texture)
+    disc, (y0, y1, x0, x1) = _well((h, w))
+    out = np.zeros((h, w), dtype=bool)
+    if y1 <= y0 or x1 <= x0:
+        return out, plate
+    img = image[y0:y1, x0:x1].astype(np.float64)
+    floor = np.maximum(plate[0, x0:x1], 1.0)  # (bw, 3): the map is one row repeated
+    rel = img / floor
+    r, g, b = rel[..., 0], rel[..., 1], rel[..., 2]
+    spread = (np.maximum(np.maximum(r, g), b) - np.minimum(np.minimum(r, g), b)) * floor.mean(
+        axis=-1
+    )
+    mask = ((spread > COLOUR_DISTANCE) | (texture > TEXTURE_STD)) & disc[y0:y1, x0:x1]
+    m = WELL_MARGIN
+    padded = np.pad(mask, m)
+    padded = ndimage.binary_opening(padded, structure=np.ones((3, 3), bool))
+    out[y0:y1, x0:x1] = _fill_holes(padded)[m:-m, m:-m]
+    return out, plate
+
+
+def _fill_holes(mask: Mask) -> Mask:
+    """``ndimage.binary_fill_holes(mask)`` (exactly): the background's 4-connected
+    components that touch no edge are holes. Labelling is one pass; the scipy
+    function grows the background from the border by repeated dilation."""
+    lab, n = ndimage.label(~mask)
+    if n == 0:
+        return mask.copy()
+    edge = np.concatenate([lab[0], lab[-1], lab[:, 0], lab[:, -1]])
+    outside = np.zeros(n + 1, dtype=bool)
+    outside[edge] = True
+    outside[0] = True  # label 0: the mask itself
+    out: Mask = mask | ~outside[lab]
+    return out
 
 
 def relative_colour(image: U8, plate: F64) -> F64:
@@ -151,6 +306,29 @@ def pixel_features(image: U8, plate: F64) -> F64:
     raw = ndimage.uniform_filter(image.astype(np.float64), size=(5, 5, 1))
     tex = local_std(image.astype(np.float64).mean(axis=2), 5) / 32.0
     out: F64 = np.concatenate([rel, 3.0 * chroma(raw), tex[..., None]], axis=2)
+    return out
+
+
+PIXEL_FEATURES = 6
+
+
+def pixel_features_at(image: U8, plate: F64, mask: Mask) -> F64:
+    """``pixel_features(image, plate)[mask]`` (n, 6): the windowed path filters only
+    the mask's box (and what the filters' running sums need, see above)."""
+    if not PATH.windows:
+        return pixel_features(image, plate)[mask]
+    ys, xs = np.nonzero(mask)
+    if ys.size == 0:
+        return np.zeros((0, PIXEL_FEATURES))
+    box = (int(ys.min()), int(ys.max()) + 1, int(xs.min()), int(xs.max()) + 1)
+    ye, xe = _reach(box, 5, image.shape)
+    img = image[:ye, :xe].astype(np.float64)
+    rel = _uniform_window(img / np.maximum(plate[:ye, :xe], 1.0), 5, box)
+    raw = _uniform_window(img, 5, box)
+    tex = _local_std_window(_channel_mean(img), 5, box) / 32.0
+    sel = mask[box[0] : box[1], box[2] : box[3]]
+    raw_sel = raw[sel]
+    out: F64 = np.concatenate([rel[sel], 3.0 * chroma(raw_sel), tex[sel][:, None]], axis=1)
     return out
 
 

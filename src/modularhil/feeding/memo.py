@@ -18,8 +18,10 @@ T = TypeVar("T")
 
 
 def content_key(array: npt.NDArray[np.generic], *extra: object) -> str:
-    """A digest of an array's bytes, shape and ``extra`` (memo keys for model calls)."""
-    h = hashlib.blake2b(np.ascontiguousarray(array).tobytes(), digest_size=16)
+    """A digest of an array's bytes, shape, dtype and ``extra`` (memo keys for model
+    calls and frames). SHA-256 over the array's buffer (no copy when contiguous): on
+    a 640 x 480 frame about twice as fast as BLAKE2b here (CPU SHA extensions)."""
+    h = hashlib.sha256(np.ascontiguousarray(array).reshape(-1).view(np.uint8).data)
     h.update(repr((array.shape, str(array.dtype), extra)).encode())
     return h.hexdigest()
 

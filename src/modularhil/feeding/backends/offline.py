@@ -18,6 +18,7 @@ trained by :mod:`modularhil.feeding.train` and shipped in
 
 from __future__ import annotations
 
+import itertools
 import json
 import zlib
 from collections.abc import Mapping
@@ -39,6 +40,7 @@ from modularhil.feeding.backends.base import (
     percentages,
 )
 from modularhil.feeding.foods import SKILLS
+from modularhil.feeding.frame_cache import CROPS, FRAMES, PATH
 
 F64 = npt.NDArray[np.float64]
 U8 = npt.NDArray[np.uint8]
@@ -57,6 +59,9 @@ MAX_BOXES = 10
 MASK_SIZE = 12
 """M4's input: the crop's foreground mask on a MASK_SIZE x MASK_SIZE grid."""
 MC_PASSES = 16
+
+_instances = itertools.count()
+"""Numbers the box backends (each its own posterior in the frame cache)."""
 
 
 def default_weights_path() -> Path:
@@ -143,7 +148,14 @@ def component_features(
 
 
 def crop_features(crop: U8) -> tuple[F64, ft.Mask]:
-    """A crop's appearance features (M3) and its foreground mask (M4)."""
+    """A crop's appearance features (M3) and its foreground mask (M4).
+
+    Remembered per crop (:data:`~modularhil.feeding.frame_cache.CROPS`): M3 and M4
+    look at the same crop. The arrays are shared and read-only."""
+    return CROPS.get(crop, "crop_features", lambda: _crop_features(crop))
+
+
+def _crop_features(crop: U8) -> tuple[F64, ft.Mask]:
     if crop.size == 0:  # an empty box: one pixel of plate, so nothing is food
         crop = np.full((1, 1, 3), ft.PLATE_RGB, dtype=np.uint8)
     plate = ft.crop_plate_colour(crop)
@@ -209,6 +221,8 @@ class OfflineBoxBackend:
     def __init__(self, model: Softmax, labels: tuple[str, ...]) -> None:
         self.model, self.labels = model, labels
         self._last: tuple[tuple[int, ...], int, ft.Mask, F64] | None = None
+        self._token = ("m2-posterior", next(_instances))
+        """This backend's name in the frame cache (another model, another posterior)."""
 
     @classmethod
     def load(cls, path: str | Path | None = None) -> OfflineBoxBackend:
@@ -217,15 +231,22 @@ class OfflineBoxBackend:
     def posterior(self, image: U8) -> tuple[ft.Mask, F64]:
         """The foreground and the class posterior at each of its pixels (n, classes).
 
-        The last image's result is kept: the pipeline asks for several labels of
-        one image, and the posterior does not depend on the label."""
+        Computed once per frame (:data:`~modularhil.feeding.frame_cache.FRAMES`):
+        the pipeline asks for several labels of one image, and the posterior does
+        not depend on the label. On the reference path only the last image's result
+        is kept, as before the frame cache."""
+        if PATH.memo:
+            return FRAMES.get(image, self._token, lambda: self._posterior(image))
         key = (image.shape, zlib.crc32(np.ascontiguousarray(image).tobytes()))
         if self._last is not None and self._last[:2] == key:
             return self._last[2], self._last[3]
-        fg, plate = ft.image_foreground(image)
-        feats = ft.pixel_features(image, plate)[fg]
-        post = self.model.proba(feats)
+        fg, post = self._posterior(image)
         self._last = (*key, fg, post)
+        return fg, post
+
+    def _posterior(self, image: U8) -> tuple[ft.Mask, F64]:
+        fg, plate = ft.image_foreground(image)
+        post = self.model.proba(ft.pixel_features_at(image, plate, fg))
         return fg, post
 
     def detect(self, image: U8, label: str) -> list[Detection]:
