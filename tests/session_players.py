@@ -4,10 +4,20 @@ chosen point (a BaseException, as abrupt for the log as kill -9)."""
 
 from __future__ import annotations
 
-from modularhil.feeding.execution import correct_parameters
+from modularhil.feeding.execution import correct_parameters, right_skill
 from modularhil.feeding.foods import FOODS
 from modularhil.feeding.plate import generate_plate
 from modularhil.feeding.session import SessionSpec
+from modularhil.interfaces.questions import MIN_BOX_SIDE_PX
+
+
+def _at_least(box, side):
+    """The box grown about its centre to at least ``side`` pixels a side (a person
+    marks a tiny piece with a box they can draw)."""
+    x1, y1, x2, y2 = box
+    cx, cy = (x1 + x2) / 2, (y1 + y2) / 2
+    hw, hh = max((x2 - x1) / 2, side / 2 + 1), max((y2 - y1) / 2, side / 2 + 1)
+    return [max(cx - hw, 0), max(cy - hh, 0), cx + hw, cy + hh]
 
 
 class Crash(BaseException):
@@ -45,8 +55,12 @@ class ScriptedPerson:
             item = self._present(q.image, q.food) or self._present(q.image)
             if item is None:
                 return {"box": [10, 10, 60, 60]}
-            return {"box": list(item.bbox), "food": item.food}
+            return {"box": _at_least(item.bbox, MIN_BOX_SIDE_PX), "food": item.food}
         if q.kind == "skill":
+            box = q.context.get("box")
+            item = self.plate.item_in_box(tuple(box)) if box else None
+            if item is not None:
+                return {"skill": right_skill(self.plate, item)}
             return {"skill": FOODS[q.food].skill if q.food in FOODS else "skewer"}
         ox, oy = q.offset
         w, h = q.size

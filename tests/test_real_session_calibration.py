@@ -482,7 +482,7 @@ def live_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     b = load_offline_backends(None)
     db = tmp_path_factory.mktemp("live") / "s.sqlite"
     spec = SessionSpec(
-        id="S1", participant="P01", plate="savory-salad", method="always", seed=3, feedback=False
+        id="S1", participant="P01", plate="savory-salad", method="always", seed=4, feedback=False
     )
     with SessionLog(db) as log:
         run_session(

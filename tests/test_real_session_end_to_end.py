@@ -191,9 +191,10 @@ class Confirming(ScriptedPerson):
             return {q.kind: q.guess_text or q.choices[0]}
         if q.kind == "box":
             box = (q.guess or {}).get("box") or [10, 10, 60, 60]
-            if self.k % 2:
-                box = [v + 200 for v in box]  # elsewhere: disagrees
             w, h = q.size
+            if self.k % 2:  # the same box in the other half of the picture: disagrees
+                dx = w / 2 if (box[0] + box[2]) / 2 < w / 2 else -w / 2
+                box = [box[0] + dx, box[1], box[2] + dx, box[3]]
             return {"box": [min(max(v, 0), (w, h)[i % 2]) for i, v in enumerate(box)]}
         w, h = q.size
         params = (q.guess or {}).get("params")

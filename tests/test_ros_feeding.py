@@ -362,8 +362,11 @@ def test_ros_feeding_timeout_acts_as_in_feeding_run(roscore: Master, tmp_path: P
     )
     assert rc == 0, err
     kinds = [k for _, k in _events(db, "O")]
-    assert kinds.count("unanswered") == 1 and kinds.count("query") == 0
-    assert kinds.count("execution") >= 1
+    # every question timed out and the robot acted each time (a failed attempt shows a
+    # new frame, whose questions time out again)
+    assert kinds.count("query") == 0 and kinds.count("execution") >= 1
+    assert kinds.count("unanswered") == kinds.count("execution")
+    assert kinds[kinds.index("unanswered") + 1] == "execution"
 
 
 def test_ros_feeding_topic_answers_count_at_the_tablet_and_terminal(

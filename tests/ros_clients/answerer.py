@@ -1,6 +1,8 @@
 """A scripted person on the ROS topics: answers every question on /modularhil/question
-on /modularhil/answer, truthfully (it keeps its own copy of the seeded plate and removes
-each item the robot reports acquired), and prints one JSON line per thing it did.
+on /modularhil/answer, truthfully (it keeps its own copy of the simulated robot, fed
+every attempt request the robot gets, so its plate is the robot's: eaten items gone,
+failed attempts' pushes, turns and splits applied), and prints one JSON line per thing
+it did.
 
 ``--bad-first``: before each first answer, send one malformed message and one invalid
 answer (both must be refused). ``--stop-after N``: exit after N answers (a test then
@@ -12,11 +14,10 @@ import argparse
 import json
 import threading
 
-from modularhil.feeding.execution import correct_parameters
-from modularhil.feeding.foods import FOODS
-from modularhil.feeding.plate import generate_plate
-from modularhil.feeding.study import plate_seed
+from modularhil.feeding.execution import correct_parameters, right_skill
+from modularhil.feeding.pipeline import crop_box
 from modularhil.ros import middleware as mw
+from modularhil.ros.sim_robot import BadRequest, SimRobot, parse_request
 
 
 def main() -> None:
@@ -31,7 +32,8 @@ def main() -> None:
     )
     args = ap.parse_args()
     mw.init_node("scripted_answerer", anonymous=True)
-    state = {"plate": generate_plate(args.plate, plate_seed(args.seed, 0, args.plate))}
+    mirror = SimRobot.for_plate(args.plate, args.seed)
+    state = {"plate": mirror.plate}
     pub = mw.JsonPublisher("/modularhil/answer")
     raw = mw.JsonPublisher("/modularhil/answer_raw_unused")
     answered: set[str] = set()
@@ -43,10 +45,16 @@ def main() -> None:
     def say(obj: dict) -> None:
         print(json.dumps(obj), flush=True)
 
-    def result(msg: dict) -> None:
-        if msg.get("success") and msg.get("item") is not None:
-            with lock:
-                state["plate"] = state["plate"].without(int(msg["item"]))
+    def attempt(msg: dict) -> None:
+        """The robot's attempt, run on the mirror (same seed, same counter: same plate)."""
+        try:
+            request = parse_request(msg)
+        except BadRequest:
+            return
+        with lock:
+            if mirror.replied(request.id) is None:
+                mirror.execute(request, 0.0)
+                state["plate"] = mirror.plate
 
     def truth(q: dict) -> dict:
         plate = state["plate"]
@@ -61,12 +69,19 @@ def main() -> None:
             item = max((i for i in visible if i.food == food), key=lambda i: i.visible)
             return {"box": list(item.bbox), "food": food}
         if kind == "skill":
-            return {"skill": FOODS[q["food"]].skill}
+            box = q["context"].get("box")
+            item = plate.item_in_box(box) if box else None
+            item = item or max(visible, key=lambda i: i.visible)
+            return {"skill": right_skill(plate, item)}
         box = q["context"].get("box")
         item = plate.item_in_box(box) if box else None
         item = item or max(visible, key=lambda i: i.visible)
         ox, oy = q["offset"]
         x1, y1, x2, y2 = correct_parameters(plate, item, q["context"].get("skill"))
+        if box:  # a person taps inside the crop they are shown
+            cx0, cy0, cx1, cy1 = crop_box(box, plate.image.shape)
+            x1, x2 = (min(max(x, cx0), cx1 - 1) for x in (x1, x2))
+            y1, y2 = (min(max(y, cy0), cy1 - 1) for y in (y1, y2))
         return {"points": [x1 - ox, y1 - oy, x2 - ox, y2 - oy]}
 
     def question(q: dict) -> None:
@@ -99,7 +114,7 @@ def main() -> None:
             done.set()
 
     refused: list[dict] = []
-    mw.subscribe_json("/modularhil/execute/result", result)
+    mw.subscribe_json("/modularhil/execute", attempt)
     mw.subscribe_json("/modularhil/answer/refused", lambda m: say({"refused": m}))
     mw.subscribe_json("/modularhil/question", question)
     del raw, refused
