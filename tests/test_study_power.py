@@ -135,3 +135,20 @@ def test_the_markdown_lines_name_every_finding():
     text = power_markdown(rs)
     assert "strong" in text and "none" in text and "200 replicates" in text
     assert "rank-biserial" in text
+
+
+def test_equal_differences_tie_whatever_the_float_noise_of_the_subtraction():
+    """1.0 - 0.8 and 0.8 - 0.6 differ in the last bit; ranked as they are, the one
+    negative difference would take the top rank alone and p would double."""
+    from scipy.stats import wilcoxon as scipy_wilcoxon
+
+    from modularhil.feeding.analysis.statistics import paired_differences, wilcoxon
+
+    a = [0.6, 1.0, 0.8, 1.0, 1.0, 1.0, 0.8, 1.0, 1.0, 1.0]
+    b = [0.8, 1.0, 0.8, 0.8, 0.8, 1.0, 0.8, 1.0, 0.8, 0.8]
+    assert 1.0 - 0.8 != 0.8 - 0.6  # the noise is real
+    exact = [-0.2, 0.0, 0.0, 0.2, 0.2, 0.0, 0.0, 0.0, 0.2, 0.2]
+    assert list(paired_differences(a, b)) == exact
+    assert wilcoxon(a, b)[1] == pytest.approx(scipy_wilcoxon(exact).pvalue)
+    assert wilcoxon(a, b)[1] == pytest.approx(0.375)
+    assert scipy_wilcoxon(a, b).pvalue > 0.7  # what the unrounded differences give

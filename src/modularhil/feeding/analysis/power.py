@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from modularhil.feeding.analysis.statistics import ALPHA
+from modularhil.feeding.analysis.statistics import ALPHA, paired_differences
 
 TARGET_POWER = 0.8
 MIN_REPLICATES = 200
@@ -87,7 +87,7 @@ class EffectSize:
 
 def effect_size(a: Sequence[float], b: Sequence[float]) -> EffectSize:
     """The effect sizes of the paired samples ``a`` and ``b``."""
-    d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
+    d = paired_differences(a, b)
     if d.size == 0:
         return EffectSize(0, None, None, None)
     nz = d[d != 0]
@@ -247,7 +247,7 @@ def required_participants(
     ``a`` and ``b`` of the observed participants."""
     if sign not in (-1, 1):
         raise ValueError("sign must be -1 or +1")
-    d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
+    d = paired_differences(a, b)
     if d.size < 2:
         raise ValueError(f"{finding}: the power analysis needs at least 2 paired participants")
     effect = effect_size(a, b)

@@ -26,6 +26,7 @@ from itertools import combinations
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 METRICS = ("queries_per_plate", "executions_per_plate", "successful_bites_per_plate")
 SUBJECTIVE = ("mental_physical_demand", "effort", "subjective_success", "satisfaction")
@@ -59,15 +60,30 @@ def _describe(values: Sequence[float]) -> dict[str, float | int | None]:
     }
 
 
+DIFFERENCE_DECIMALS = 9
+"""Paired differences are rounded to this many decimals before ranking."""
+
+
+def paired_differences(a: Sequence[float], b: Sequence[float]) -> npt.NDArray[np.float64]:
+    """``a - b``, rounded so that equal differences tie: a participant's values are
+    means of bite fractions or Likert scores, and float subtraction leaves noise
+    (1.0 - 0.8 is 0.19999999999999996, 0.8 - 0.6 is 0.20000000000000007) that would
+    break the signed-rank test's ties and change its ranks and p."""
+    d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
+    out: npt.NDArray[np.float64] = np.round(d, DIFFERENCE_DECIMALS) + 0.0  # no -0.0
+    return out
+
+
 def wilcoxon(a: Sequence[float], b: Sequence[float]) -> tuple[float | None, float | None]:
-    """Two-sided Wilcoxon signed-rank test of paired samples; (None, None) when every
-    difference is zero (the test is undefined)."""
+    """Two-sided Wilcoxon signed-rank test of paired samples (on
+    :func:`paired_differences`); (None, None) when every difference is zero (the test
+    is undefined)."""
     from scipy.stats import wilcoxon as _w
 
-    d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
+    d = paired_differences(a, b)
     if d.size == 0 or np.all(d == 0):
         return None, None
-    res = _w(np.asarray(a, float), np.asarray(b, float), zero_method="wilcox")
+    res = _w(d, zero_method="wilcox")
     stat, p = float(res.statistic), float(res.pvalue)
     return stat, (None if math.isnan(p) else p)
 
