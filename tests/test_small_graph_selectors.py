@@ -29,6 +29,8 @@ from test_selectors_reference import (
     DISCRETE_CONFIDENCES,
     DISCRETE_COSTS,
     EPSILONS,
+    _mask,
+    _values,
     comparable,
     describe,
     with_tied_costs,
@@ -65,24 +67,6 @@ SETTINGS = settings(max_examples=EXAMPLES, deadline=None, derandomize=True)
 # --------------------------------------------------------------------------------------
 # Random views
 # --------------------------------------------------------------------------------------
-
-
-def _values(draw: Any, n: int, low: float, high: float, special: tuple[float, ...]) -> list[float]:
-    """n values: all continuous, all from ``special``, or a mix per element."""
-    continuous = st.floats(low, high, allow_nan=False, allow_infinity=False)
-    from_set = st.sampled_from(special)
-    kind = draw(st.sampled_from(("continuous", "special", "mixed")))
-    element = {"continuous": continuous, "special": from_set}.get(kind, continuous | from_set)
-    return draw(st.lists(element, min_size=n, max_size=n))
-
-
-def _mask(draw: Any, n: int) -> list[bool]:
-    kind = draw(st.sampled_from(("all", "none", "random")))
-    if kind == "all":
-        return [True] * n
-    if kind == "none":
-        return [False] * n
-    return draw(st.lists(st.booleans(), min_size=n, max_size=n))
 
 
 @st.composite

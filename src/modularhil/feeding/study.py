@@ -389,15 +389,14 @@ def block_experience(
     times: list[float] = []
     for record in records:
         for e in record.events:
-            if isinstance(e, QueryEvent):
+            if isinstance(e, QueryEvent | UnansweredQuery):  # a question put to them
                 questions[e.module] = questions.get(e.module, 0) + 1
                 cost += e.cost
-                answered += 1
-                times.append(e.response_time_s)
-            elif isinstance(e, UnansweredQuery):
-                questions[e.module] = questions.get(e.module, 0) + 1
-                cost += e.cost
-                unanswered += 1
+                if isinstance(e, QueryEvent):
+                    answered += 1
+                    times.append(e.response_time_s)
+                else:
+                    unanswered += 1
             elif isinstance(e, ExecutionEvent):
                 executions += 1
                 failed += not e.success
