@@ -27,6 +27,15 @@ import numpy as np
 import numpy.typing as npt
 
 STATE = "state"
+
+OBSERVATION_MODELS = ("changed-only", "answers-reveal-inputs")
+"""What an expert answer reveals to the robot's belief, by graph-file name.
+
+``changed-only`` (the default: a real robot's view): whether the answer changed the
+module's output, nothing about whether that output is right for the task.
+``answers-reveal-inputs``: also the answer's truth value in the logic-gate world, i.e.
+whether the module's inputs were right (the synthetic expert's semantics; an
+application may declare it for answers such as "that food is not on the plate")."""
 """Name of the implicit source module that carries the state ``s``."""
 
 
@@ -218,6 +227,10 @@ class ModuleGraph:
     modules: tuple[Module, ...]
     expert_confidence: float = 1.0
     name: str = ""
+    observations: str = "changed-only"
+    """What an answer reveals to the robot (:data:`OBSERVATION_MODELS`): only whether it
+    changed the module's output (``changed-only``, a real robot's view), or also whether
+    the module's inputs were right (``answers-reveal-inputs``, the synthetic expert)."""
     order: tuple[str, ...] = field(init=False)
     _index: dict[str, int] = field(init=False, repr=False)
     _in_order: tuple[Module, ...] = field(init=False, repr=False)
@@ -234,6 +247,11 @@ class ModuleGraph:
             "expert_confidence",
             _check_unit(self.expert_confidence, "expert_confidence", "<graph>"),
         )
+        if self.observations not in OBSERVATION_MODELS:
+            raise GraphError(
+                f"unknown observations {self.observations!r} "
+                f"(choose from {', '.join(OBSERVATION_MODELS)})"
+            )
         if not modules:
             raise GraphError("empty graph: at least one module is needed")
         by_name: dict[str, Module] = {}
@@ -415,6 +433,8 @@ class ModuleGraph:
                 d["description"] = m.description
             mods.append(d)
         out: dict[str, Any] = {"expert_confidence": self.expert_confidence, "modules": mods}
+        if self.observations != OBSERVATION_MODELS[0]:
+            out = {"observations": self.observations, **out}
         if self.name:
             out = {"name": self.name, **out}
         return out
@@ -425,8 +445,9 @@ class ModuleGraph:
         confidence: Mapping[str, float] | None = None,
         query_cost: Mapping[str, QueryCost] | None = None,
         expert_confidence: float | None = None,
+        observations: str | None = None,
     ) -> ModuleGraph:
-        """A copy with some numbers changed (the structure stays)."""
+        """A copy with some numbers (or the observation model) changed; the structure stays."""
         confidence = confidence or {}
         query_cost = query_cost or {}
         for n in [*confidence, *query_cost]:
@@ -444,7 +465,8 @@ class ModuleGraph:
             for m in self.modules
         )
         ce = self.expert_confidence if expert_confidence is None else expert_confidence
-        return ModuleGraph(mods, expert_confidence=ce, name=self.name)
+        obs = self.observations if observations is None else observations
+        return ModuleGraph(mods, expert_confidence=ce, name=self.name, observations=obs)
 
 
 def _topological_order(modules: Sequence[Module]) -> tuple[str, ...]:

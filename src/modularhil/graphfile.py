@@ -7,7 +7,9 @@ A user describes their robot's architecture in a file::
                   "confidence": 0.9, "query_cost": 0.32}, ...]}
 
 Top-level keys: ``modules`` (required, a non-empty list), ``expert_confidence``
-(default 1.0), ``name``, ``description``. Module keys: ``name``, ``parents``
+(default 1.0), ``observations`` (what an answer reveals: ``changed-only``, the
+default, or ``answers-reveal-inputs``; see :data:`~modularhil.graph.OBSERVATION_MODELS`),
+``name``, ``description``. Module keys: ``name``, ``parents``
 (``"state"`` for the state input), ``confidence`` and ``query_cost`` (required),
 ``gate`` (``AND`` or ``OR``, default ``AND``), ``expert_confidence`` (default: the
 graph's), ``description``. Anything else is an error, so typos do not pass silently.
@@ -29,7 +31,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from modularhil.graph import Gate, GraphError, Module, ModuleGraph
+from modularhil.graph import OBSERVATION_MODELS, Gate, GraphError, Module, ModuleGraph
 
 MAX_FILE_BYTES = 4 * 1024 * 1024
 """Largest graph file read (a 100-module file is about 20 KB)."""
@@ -44,7 +46,7 @@ MAX_VALUES = 1_000_000
 """Most values (scalars, lists, objects) a YAML file may hold with its aliases
 expanded: a "billion laughs" file of a few hundred bytes expands to 10^9."""
 
-_TOP_KEYS = {"modules", "expert_confidence", "name", "description"}
+_TOP_KEYS = {"modules", "expert_confidence", "observations", "name", "description"}
 _MODULE_KEYS = {
     "name",
     "parents",
@@ -125,8 +127,13 @@ def graph_from_dict(data: Any) -> ModuleGraph:
     name = _string(data.get("name", ""), "'name'", "")
     _string(data.get("description", ""), "'description'", "")
     ce = _number(data.get("expert_confidence", 1.0), "expert_confidence", "", unit=True)
+    obs = data.get("observations", OBSERVATION_MODELS[0])
+    if not isinstance(obs, str) or obs not in OBSERVATION_MODELS:
+        raise GraphError(
+            f"'observations' must be one of {', '.join(OBSERVATION_MODELS)}, got {_show(obs)}"
+        )
     modules = [_module_from_dict(i, m) for i, m in enumerate(mods)]
-    return ModuleGraph(tuple(modules), expert_confidence=ce, name=name)
+    return ModuleGraph(tuple(modules), expert_confidence=ce, name=name, observations=obs)
 
 
 def _module_from_dict(i: int, m: Any) -> Module:

@@ -24,6 +24,37 @@ from modularhil.belief.evidence import (
 from modularhil.graph import ModuleGraph
 
 
+def enumerate_faults(
+    world: PackedWorld, max_modules: int, who: str
+) -> tuple[npt.NDArray[np.intp], list[int], FloatArray]:
+    """Every fault vector of the uncertain modules, one bit position each.
+
+    Returns the uncertain modules (``free``), one row per module (bit p set iff
+    vector p has it faulty; certain modules are all-0 or all-1 rows) and the prior
+    weight of every vector. Raises ValueError above ``max_modules`` uncertain modules.
+    """
+    fp = world.fault_prior
+    free = np.flatnonzero((fp > 0.0) & (fp < 1.0))
+    k = int(free.size)
+    if k > max_modules:
+        raise ValueError(
+            f"{who} enumerates 2^k fault vectors; this graph has k = {k} modules "
+            f"with confidence strictly between 0 and 1, above max_modules = {max_modules} "
+            "(use SampledBelief, or raise max_modules if 2^k rows fit in memory)"
+        )
+    width = 1 << k
+    full = (1 << width) - 1
+    rows = np.arange(width, dtype=np.int64)
+    faulty = [full if fp[i] >= 1.0 else 0 for i in range(world.n)]
+    prior_w = np.ones(1)
+    for j, i in enumerate(free):
+        bits = ((rows >> j) & 1).astype(bool)
+        faulty[int(i)] = int.from_bytes(np.packbits(bits, bitorder="little").tobytes(), "little")
+        # bit j of the row index is module i: kron puts the new bit above the old ones
+        prior_w = np.kron(np.array([1.0 - fp[i], fp[i]]), prior_w)
+    return free, faulty, prior_w
+
+
 class ExactBelief(PackedBelief):
     """P(fault vector | evidence) by enumerating all 2^k vectors of the k uncertain modules.
 
@@ -40,29 +71,10 @@ class ExactBelief(PackedBelief):
         max_modules: int = 18,
     ) -> None:
         self.world = PackedWorld(graph, prior, expert)
-        fp = self.world.fault_prior
-        self.free = np.flatnonzero((fp > 0.0) & (fp < 1.0))
-        k = int(self.free.size)
-        if k > max_modules:
-            raise ValueError(
-                f"ExactBelief enumerates 2^k fault vectors; this graph has k = {k} modules "
-                f"with confidence strictly between 0 and 1, above max_modules = {max_modules} "
-                "(use SampledBelief, or raise max_modules if 2^k rows fit in memory)"
-            )
+        self.free, faulty, prior_w = enumerate_faults(self.world, max_modules, "ExactBelief")
         self.max_modules = max_modules
-        width = 1 << k
-        self._width = width
-        self._full = (1 << width) - 1
-        rows = np.arange(width, dtype=np.int64)
-        faulty = [self._full if fp[i] >= 1.0 else 0 for i in range(self.world.n)]
-        prior_w = np.ones(1)
-        for j, i in enumerate(self.free):
-            bits = ((rows >> j) & 1).astype(bool)
-            faulty[int(i)] = int.from_bytes(
-                np.packbits(bits, bitorder="little").tobytes(), "little"
-            )
-            # bit j of the row index is module i: kron puts the new bit above the old ones
-            prior_w = np.kron(np.array([1.0 - fp[i], fp[i]]), prior_w)
+        self._width = prior_w.size
+        self._full = (1 << self._width) - 1
         self._faulty = faulty
         self._notz = [~f & self._full for f in faulty]
         self._prior_w: FloatArray = prior_w

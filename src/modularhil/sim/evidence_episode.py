@@ -19,24 +19,44 @@ With the option off, nothing here runs and the paper's behaviour is unchanged.
 from __future__ import annotations
 
 from modularhil.belief import ExactBelief, SampledBelief
-from modularhil.driver import Outcome, drive
+from modularhil.belief.filtered import FilteredBelief
+from modularhil.driver import Outcome, RecoveryPolicy, drive, drive_policy
 from modularhil.evidence_aware import EvidenceAware
 from modularhil.querying import KnownFailureGuard, QueryingAlgorithm
 from modularhil.selectors.base import ModuleSelector
 from modularhil.sim.episode import HistoryWorkload, LogicEpisode, LogicTrial
 
-__all__ = ["EvidenceEpisode", "KnownFailureGuard", "gate_belief", "play_evidence"]
+__all__ = ["EvidenceEpisode", "KnownFailureGuard", "gate_belief", "play_evidence", "play_planned"]
 
 EXACT_UP_TO = 14
 """Enumerate fault vectors while at most this many modules are uncertain."""
 
 
 def gate_belief(
-    trial: LogicTrial, particles: int = 2048, seed: int = 0
-) -> ExactBelief | SampledBelief:
-    """The belief for a logic-gate trial: exact while few modules are uncertain,
-    particles beyond (``seed`` seeds the particles)."""
+    trial: LogicTrial,
+    particles: int = 2048,
+    seed: int = 0,
+    observations: str | None = None,
+    filtered: bool = False,
+) -> ExactBelief | SampledBelief | FilteredBelief:
+    """The belief for a logic-gate trial under ``observations`` (default: the graph's,
+    ``answers-reveal-inputs`` for the synthetic expert).
+
+    Answers that reveal their inputs: exact while few modules are uncertain,
+    particles beyond (``seed`` seeds the particles). Changed-only, or ``filtered``
+    (what the planner reads): the forward-filtered exact belief, which keeps each
+    answer's value as a latent quantity of every world, up to :data:`EXACT_UP_TO`
+    uncertain modules (ValueError beyond: no particle form of it exists yet).
+    """
+    obs = trial.graph.observations if observations is None else observations
     uncertain = int(((trial.prior > 0.0) & (trial.prior < 1.0)).sum())
+    if obs == "changed-only" or filtered:
+        if uncertain > EXACT_UP_TO:
+            raise ValueError(
+                f"the {obs} belief is exact only: {uncertain} uncertain modules is above "
+                f"{EXACT_UP_TO} (use answers-reveal-inputs, whose belief has particles)"
+            )
+        return FilteredBelief(trial.graph, trial.prior, trial.expert, obs)
     if uncertain <= EXACT_UP_TO:
         return ExactBelief(trial.graph, trial.prior, trial.expert)
     return SampledBelief(trial.graph, trial.prior, trial.expert, particles, seed)
@@ -47,7 +67,7 @@ class EvidenceEpisode(EvidenceAware):
     what it observes, the selectors see the posterior
     (:class:`~modularhil.evidence_aware.EvidenceAware`)."""
 
-    belief: ExactBelief | SampledBelief
+    belief: ExactBelief | SampledBelief | FilteredBelief
 
     def __init__(
         self,
@@ -55,8 +75,10 @@ class EvidenceEpisode(EvidenceAware):
         workload: HistoryWorkload | None = None,
         particles: int = 2048,
         seed: int = 0,
+        observations: str | None = None,
+        filtered: bool = False,
     ) -> None:
-        belief = gate_belief(trial, particles, seed)
+        belief = gate_belief(trial, particles, seed, observations, filtered)
         super().__init__(LogicEpisode(trial, workload, observer=belief.observe), belief)
 
 
@@ -66,8 +88,23 @@ def play_evidence(
     algorithm: QueryingAlgorithm,
     horizon: int,
     workload: HistoryWorkload | None = None,
+    observations: str | None = None,
 ) -> Outcome:
     """One evidence-aware episode: posterior view plus the known-failure guard
-    (``workload``: time-varying query costs, as in the paper's engine)."""
-    ep = EvidenceEpisode(trial, workload)
+    (``workload``: time-varying query costs, as in the paper's engine; ``observations``:
+    what the belief may read, default the graph's)."""
+    ep = EvidenceEpisode(trial, workload, observations=observations)
     return drive(ep, selector, ep.guard(algorithm), horizon)
+
+
+def play_planned(
+    trial: LogicTrial,
+    policy: RecoveryPolicy,
+    horizon: int,
+    workload: HistoryWorkload | None = None,
+    observations: str | None = None,
+) -> Outcome:
+    """One episode decided by a planner (:class:`~modularhil.planning.PlannerPolicy`),
+    which reads the forward-filtered belief from the view."""
+    ep = EvidenceEpisode(trial, workload, observations=observations, filtered=True)
+    return drive_policy(ep, policy, horizon)

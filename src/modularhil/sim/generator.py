@@ -171,7 +171,11 @@ def sample_trial(setting: WorldSetting, seed: int, trial: int) -> Trial:
         for i in range(n)
     )
     name = f"synthetic-{setting.structure}"
-    graph = ModuleGraph(mods, expert_confidence=setting.expert, name=name)
+    # The synthetic expert answers with the gate of the module's inputs: its answer's
+    # value says whether they were right (docs/semantics.md#observation-models).
+    graph = ModuleGraph(
+        mods, expert_confidence=setting.expert, name=name, observations="answers-reveal-inputs"
+    )
     correct_by_index = draws < conf
     order_idx = [int(name[1:]) - 1 for name in graph.order]
     return Trial(graph, correct_by_index[order_idx], noise_ss)
