@@ -41,6 +41,7 @@ SHARED = {
     "modularhil.workload",
     "modularhil.feedback",
     "modularhil.belief",
+    "modularhil.planning",
     "modularhil.interfaces",
     "modularhil.pool",
     "modularhil.images",

@@ -6,10 +6,17 @@ outputs its gate of its parents' current outputs, a faulty one False; an answere
 module outputs its cached answer. An expert answer for m is the gate of m's parents'
 outputs at that moment, flipped with probability 1 - c_expert(m).
 
-Evidence is what a real robot has: each answer's value and whether it differed from
+Evidence is what the world showed: each answer's value and whether it differed from
 the module's own output at that moment (:class:`Answered`), and each execution's
-outcome (:class:`Executed`), each with the answers in effect then. Never the hidden
-fault vector, and never an unqueried module's output judged against "True is right".
+outcome (:class:`Executed`), each with the answers in effect then; never the hidden
+fault vector. The replay here (and :class:`~modularhil.belief.exact.ExactBelief` and
+:class:`~modularhil.belief.sampled.SampledBelief`, built on it) reads an answer's value
+as known, True being the task-correct value: that is the ``answers-reveal-inputs``
+observation model (docs/semantics.md#observation-models), in which an answer tells
+whether the module's inputs were right. A real robot sees only whether an answer
+changed the module's output (``changed-only``);
+:class:`~modularhil.belief.filtered.FilteredBelief` handles that model, keeping each
+answer's value latent.
 
 :class:`PackedWorld` evaluates the gates for many fault vectors at once: a set of
 fault vectors is stored one row per module, one bit per vector (bit p of row i says
@@ -704,10 +711,14 @@ class PackedBelief:
         """For every cached answer (default: those in effect now), the posterior probability
         that its value is the task-correct one (True, what a fully correct pipeline carries).
 
-        An answer's value is observed, and under the gate semantics True is right for
-        the task, so this is 1.0 for True answers and 0.0 for False ones (an answer given
-        over a wrong upstream output, or a flipped one): it says which cached answers are
-        known to be worthless and must be asked again once upstream is fixed.
+        This holds under ``answers-reveal-inputs``, the observation model this replay
+        implements: an answer's value is observed, and under the gate semantics True is
+        right for the task, so this is 1.0 for True answers and 0.0 for False ones (an
+        answer given over a wrong upstream output, or a flipped one): it says which cached
+        answers are known to be worthless and must be asked again once upstream is fixed.
+        Under ``changed-only`` the value is latent and
+        :meth:`~modularhil.belief.filtered.FilteredBelief.answer_validity` gives a
+        probability instead.
         """
         c = self._resolve_cache(cache)
         p = self.output_probability(c)

@@ -185,7 +185,9 @@ class FilteredBelief:
                 out[i] = gate_value(w.is_and[i], w.takes_state[i], w.parents[i], out, full)
                 out[i] &= self._notz[i]
 
-    def _gate(self, m: int) -> int:
+    def _inputs_right(self, m: int) -> int:
+        """The worlds where module ``m``'s gate of its inputs now is True (what a sure
+        expert answers)."""
         w = self.world
         return gate_value(w.is_and[m], w.takes_state[m], w.parents[m], self._out, self._full)
 
@@ -208,7 +210,7 @@ class FilteredBelief:
         seen): the worlds where it is possible, those where the expert erred, and the
         answer's value in each world."""
         full, c = self._full, float(self.world.expert[m])
-        g = self._gate(m)
+        g = self._inputs_right(m)
         if value is None:  # changed-only: the error is whatever makes `differed` true
             flip = (full if differed else 0) ^ (g & self._faulty[m])
             possible = self._alive
@@ -385,7 +387,7 @@ class FilteredBelief:
         if not 0 <= module < self.world.n:
             raise ValueError(f"module {module} out of range 0..{self.world.n - 1}")
         c = float(self.world.expert[module])
-        g = self._gate(module)
+        g = self._inputs_right(module)
         total = 0.0
         for answer, weight in ((g, c), (~g & self._full, 1.0 - c)):
             if weight <= 0.0:

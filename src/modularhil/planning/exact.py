@@ -44,16 +44,41 @@ class PlanValue:
     query_cost: float
     task_cost: float
     failed_attempts: float
+    """From :meth:`ExactPlanner.value`: the expected Failed Attempts. Inside the search:
+    those before any give-up (see ``giveup``)."""
     action: int | None
     depth: int = 0
-    """The most timesteps the policy takes from here (its deepest branch)."""
+    """The most timesteps the policy needs from here (its deepest branch; giving up
+    fits any time left)."""
+    exact: bool = True
+    """False: a bound from a cut-off search -- no plan from here costs less than
+    ``objective`` (the other fields are then meaningless)."""
+    giveup: float = 0.0
+    """P(the policy gives up without a horizon): it then executes, failing, until the
+    clock runs out, so its Failed Attempts depend on when it started."""
+    giveup_steps: float = 0.0
+    """E[timesteps taken before giving up; 0 if it does not]."""
 
-    def scaled(self, p: float, extra_failure: float = 0.0) -> tuple[float, float, float, float]:
+    def scaled(self, p: float, extra_failure: float = 0.0) -> tuple[float, ...]:
+        """This value one timestep later, weighted by ``p`` (with ``extra_failure``
+        failed attempts in that step): objective, query and task cost, failed attempts,
+        give-up probability and steps."""
         return (
             p * self.objective,
             p * self.query_cost,
             p * self.task_cost,
             p * (self.failed_attempts + extra_failure),
+            p * self.giveup,
+            p * (self.giveup_steps + self.giveup),
+        )
+
+    def at(self, left: int) -> PlanValue:
+        """With ``left`` timesteps to go: give-ups' failed attempts counted in."""
+        if not self.giveup:
+            return self
+        fa = self.failed_attempts + self.giveup * left - self.giveup_steps
+        return PlanValue(
+            self.objective, self.query_cost, self.task_cost, fa, self.action, self.depth
         )
 
 
@@ -117,13 +142,20 @@ class ExactPlanner:
         return self.value(self.root, 0)
 
     def value(self, belief: FilteredBelief, t: int) -> PlanValue:
+        """The optimum from ``belief`` with ``t`` timesteps already used."""
+        return self._value(belief, t, math.inf).at(self.horizon - t)
+
+    def _value(self, belief: FilteredBelief, t: int, beta: float) -> PlanValue:
         """The optimum from ``belief`` with ``t`` timesteps already used.
+
+        ``beta``: only plans cheaper than this matter (branch and bound): when none
+        exists the result is a bound, ``exact`` False, ``objective`` >= ``beta``.
 
         With a noise-free expert no belief repeats along an episode (each answer moves
         the answers in effect up in a fixed order, each execution removes worlds), so
         the optimum without a horizon exists; it is the optimum at ``t`` whenever its
-        deepest branch fits in the time left, and only the other beliefs are solved
-        with the time in their key.
+        deepest branch fits in the time left (and a bound on it always), and only the
+        other beliefs are solved with the time in their key.
         """
         left = self.horizon - t
         if left <= 0:
@@ -131,10 +163,10 @@ class ExactPlanner:
         if self.lookahead is not None:
             return self._limited(belief, t, self.lookahead)
         if self._acyclic:
-            v = self._solve(belief, None)
-            if v.depth <= left:
+            v = self._solve(belief, None, beta)
+            if not v.exact or v.depth <= left:
                 return v
-        return self._solve(belief, t)
+        return self._solve(belief, t, beta)
 
     def _limited(self, belief: FilteredBelief, t: int, d: int) -> PlanValue:
         """The best plan of ``d`` more steps, each branch then executing and stopping
@@ -147,30 +179,30 @@ class ExactPlanner:
         key = (t, d, belief.key())
         hit = self._memo.get(key)
         if hit is None:
-            hit = self._best(belief, t, d)
+            hit = self._best(belief, t, d, math.inf)
             self._memo[key] = hit
         return hit
 
-    def _solve(self, belief: FilteredBelief, t: int | None) -> PlanValue:
+    def _solve(self, belief: FilteredBelief, t: int | None, beta: float) -> PlanValue:
         memo = self._free if t is None else self._memo
         key = belief.key() if t is None else (t, belief.key())
         hit = memo.get(key)
-        if hit is not None:
+        if hit is not None and (hit.exact or hit.objective >= beta):
             return hit
         if self.states >= self.max_states:
             raise PlanningTooLarge(
                 f"exact planning passed {self.max_states:,} belief states "
                 f"({len(self.graph.order)} modules, horizon {self.horizon})"
             )
-        best = self._best(belief, t)
+        best = self._best(belief, t, None, beta)
         memo[key] = best
         return best
 
-    def _next(self, belief: FilteredBelief, t: int | None, d: int | None) -> PlanValue:
+    def _next(self, belief: FilteredBelief, t: int | None, d: int | None, beta: float) -> PlanValue:
         if d is not None:
             assert t is not None
             return self._limited(belief, t + 1, d - 1)
-        return self._solve(belief, None) if t is None else self.value(belief, t + 1)
+        return self._solve(belief, None, beta) if t is None else self._value(belief, t + 1, beta)
 
     def _lower_bound(self, belief: FilteredBelief) -> float:
         """A lower bound on a belief's value: where executing now fails, executing again
@@ -178,24 +210,31 @@ class ExactPlanner:
         success needs at least one more query, or the task fails."""
         return (1.0 - belief.success_probability()) * self._floor
 
-    def _best(self, belief: FilteredBelief, t: int | None, d: int | None = None) -> PlanValue:
-        """The best action from ``belief`` (``t`` None: without a horizon; ``d``: steps
-        of lookahead left, None: to the end)."""
+    def _best(self, belief: FilteredBelief, t: int | None, d: int | None, beta: float) -> PlanValue:
+        """The best action from ``belief`` if some plan costs less than ``beta``, else a
+        bound (``t`` None: without a horizon; ``d``: steps of lookahead left, None: to
+        the end). Ties go to the first plan found: executing, then the asks in order of
+        their bounds."""
         p_ok, failed = belief.execution_branch()
         if failed is None:  # certain success: nothing can beat executing now
             return PlanValue(0.0, 0.0, 0.0, 0.0, None, 1)
-        best: tuple[tuple[float, ...], tuple[float, float, float, float], int | None, int] | None
-        best = None
+        best: PlanValue | None = None
 
-        def offer(v: tuple[float, float, float, float], m: int | None, depth: int) -> None:
-            nonlocal best
-            rank = (round(v[0], 9), round(v[3], 9), -1 if m is None else m)
-            if best is None or rank < best[0]:
-                best = (rank, v, m, depth)
+        def bar() -> float:
+            return best.objective - 1e-12 if best is not None else beta
 
-        if p_ok > 0.0:  # executing a certain failure only spends a timestep
-            after = self._next(failed, t, d)
-            offer(after.scaled(1.0 - p_ok, 1.0), None, 1 + after.depth)
+        if p_ok > 0.0:
+            pf = 1.0 - p_ok
+            after = self._next(failed, t, d, bar() / pf)
+            if after.exact and pf * after.objective < bar():
+                obj, qc, tc, fa, g, gs = after.scaled(pf, 1.0)
+                best = PlanValue(obj, qc, tc, fa, None, 1 + after.depth, True, g, gs)
+        elif self.task_weight < bar():
+            # Executing a certain failure tells nothing, but it is how a robot gives up:
+            # it costs no query and the clock runs out. It is worth the task weight
+            # whatever the time left, and wasting a step is never better than giving up
+            # or than doing later's best now (the same belief, with more time).
+            best = PlanValue(self.task_weight, 0.0, 1.0, 0.0, None, 0, True, 1.0, 0.0)
         here = belief.key()
         self.visits += 1
         options = []
@@ -213,24 +252,31 @@ class ExactPlanner:
                 # An answer known in advance that changes no output: it tells nothing,
                 # and the answers it drops below it can only lower outputs.
                 continue
-            bound = q + sum(b.probability * self._lower_bound(b.belief) for b in branches)
-            options.append((bound, m, q, branches))
+            bounds = [b.probability * self._lower_bound(b.belief) for b in branches]
+            options.append((q + sum(bounds), m, q, branches, bounds))
         options.sort(key=lambda o: (o[0], o[1]))
-        for bound, m, q, branches in options:
-            if best is not None and bound > best[1][0] + 1e-9:
+        for bound, m, q, branches, bounds in options:
+            if bound >= bar():
                 break  # no remaining ask can beat the best (sorted by their bounds)
-            obj, qc, tc, fa = q, q, 0.0, 0.0
+            total, qc, tc, fa, g, gs = bound, q, 0.0, 0.0, 0.0, 0.0
             depth = 0
-            for br in branches:
-                after = self._next(br.belief, t, d)
+            order = sorted(range(len(branches)), key=lambda j: -branches[j].probability)
+            for j in order:
+                br = branches[j]
+                rest = total - bounds[j]
+                after = self._next(br.belief, t, d, (bar() - rest) / br.probability)
+                if not after.exact:
+                    break  # this ask costs at least the best so far
                 v = after.scaled(br.probability)
-                obj, qc, tc, fa = obj + v[0], qc + v[1], tc + v[2], fa + v[3]
+                total = rest + v[0]
+                qc, tc, fa, g, gs = qc + v[1], tc + v[2], fa + v[3], g + v[4], gs + v[5]
                 depth = max(depth, after.depth)
-            offer((obj, qc, tc, fa), m, 1 + depth)
-        if best is None:  # nothing informative to ask and execution must fail
-            return PlanValue(self.task_weight, 0.0, 1.0, 0.0, None)
-        _, (obj, qc, tc, fa), action, depth = best
-        return PlanValue(obj, qc, tc, fa, action, depth)
+            else:
+                if total < bar():
+                    best = PlanValue(total, qc, tc, fa, m, 1 + depth, True, g, gs)
+        if best is None:
+            return PlanValue(beta, 0.0, 0.0, 0.0, None, 0, exact=False)
+        return best
 
     def action(self, belief: FilteredBelief, t: int) -> int | None:
         """The optimal action now: a module to ask, or None to execute."""

@@ -3,9 +3,12 @@
 A :class:`~modularhil.sim.episode.LogicEpisode` wrapped in the one evidence-aware
 adapter, :class:`~modularhil.evidence_aware.EvidenceAware`, so its selectors and
 querying algorithms see *posterior* confidences: a belief over which modules are faulty
-(:mod:`modularhil.belief`) is updated with the evidence a real robot has -- each
-answer's value read through the gates and whether it differed from the module's
-own output, and each execution's outcome -- never with the hidden fault vector.
+(:mod:`modularhil.belief`) is updated with what a robot observes -- whether each
+answer differed from the module's own output, each execution's outcome, and, under
+the ``answers-reveal-inputs`` observation model the synthetic generator declares,
+each answer's value read through the gates (under ``changed-only`` the value stays a
+latent quantity of each world, :class:`~modularhil.belief.filtered.FilteredBelief`;
+docs/semantics.md#observation-models) -- never with the hidden fault vector.
 
 Answers whose validity depends on upstream modules now believed faulty are
 discounted: an answered module's confidence in the view is the posterior
