@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 from modularhil.driver import RecoveryPolicy, SelectThenAsk
+from modularhil.graph import OBSERVATION_MODELS
 from modularhil.querying import ALGORITHMS, QueryingAlgorithm, make_algorithm
 from modularhil.selectors import (
     BEYOND_SELECTORS,
@@ -30,7 +31,11 @@ SELECTOR_LABELS = {
     "graph": "GraphQuery",
     "voi": "ValueOfInformation",
     "hybrid": "HybridQuery",
+    "planner": "Planner",
 }
+PLANNER = "planner"
+"""The planner's selector name: it decides which module to ask and whether at once
+(:mod:`modularhil.planning`), so a method naming it ignores its algorithm."""
 ALGORITHM_LABELS = {
     "execute-first": "Execute-First",
     "query-then-execute": "Query-then-Execute",
@@ -52,11 +57,27 @@ class Method:
     evidence: bool = False
     """The evidence-aware option (beyond the paper): posterior confidences and the
     known-failure guard (:class:`~modularhil.evidence_aware.EvidenceAware`)."""
+    observations: str | None = None
+    """What the evidence-aware belief may read (:data:`~modularhil.graph.OBSERVATION_MODELS`);
+    None: what the world's graph declares."""
+    task_weight: float = 10.0
+    """The planner's price of a failed task, in query-cost units (planner only)."""
 
     def __post_init__(self) -> None:
-        if self.selector not in SELECTORS and self.selector not in BEYOND_SELECTORS:
-            names = ", ".join([*SELECTORS, *BEYOND_SELECTORS])
-            raise ValueError(f"unknown selector {self.selector!r} (choose from {names})")
+        known = [*SELECTORS, *BEYOND_SELECTORS, PLANNER]
+        if self.selector not in known:
+            raise ValueError(f"unknown selector {self.selector!r} (choose from {', '.join(known)})")
+        if self.selector == PLANNER and not self.evidence:
+            raise ValueError("the planner needs the evidence-aware option (evidence=True)")
+        if self.observations is not None and self.observations not in OBSERVATION_MODELS:
+            raise ValueError(
+                f"unknown observations {self.observations!r} "
+                f"(choose from {', '.join(OBSERVATION_MODELS)})"
+            )
+        if self.observations is not None and not self.evidence:
+            raise ValueError("observations are read by the evidence-aware option only")
+        if not self.task_weight >= 0 or self.task_weight == float("inf"):
+            raise ValueError(f"task_weight must be a finite number >= 0, got {self.task_weight}")
         if self.selector == "voi" and not self.evidence:
             raise ValueError("the voi selector needs the evidence-aware option (evidence=True)")
         if self.algorithm not in ALGORITHMS:
@@ -66,6 +87,8 @@ class Method:
 
     def build(self) -> tuple[ModuleSelector, QueryingAlgorithm]:
         """A fresh selector and querying algorithm (eps goes to GraphQuery only)."""
+        if self.selector == PLANNER:
+            raise ValueError("the planner is a policy, not a selector: build it in a world")
         params = {"eps": self.eps} if self.selector == "graph" else {}
         sel = make_selector(self.selector, **params)
         return sel, make_algorithm(self.algorithm, tau=self.tau, lam=self.lam)
@@ -76,11 +99,19 @@ class Method:
 
     @property
     def label(self) -> str:
-        text = f"{SELECTOR_LABELS[self.selector]} + {ALGORITHM_LABELS[self.algorithm]}"
-        return text + (", evidence-aware" if self.evidence else "")
+        if self.selector == PLANNER:
+            text = f"Planner (task weight {self.task_weight:g})"
+        else:
+            text = f"{SELECTOR_LABELS[self.selector]} + {ALGORITHM_LABELS[self.algorithm]}"
+        text += ", evidence-aware" if self.evidence else ""
+        return text + (f", {self.observations}" if self.observations else "")
 
     def to_dict(self) -> dict[str, object]:
         d = asdict(self)
         if not self.evidence:
             del d["evidence"]  # the paper's methods keep their cell keys
+        if self.observations is None:
+            del d["observations"]
+        if self.selector != PLANNER:
+            del d["task_weight"]
         return d

@@ -30,6 +30,7 @@ from modularhil.cli.options import (
     TauOpt,
 )
 from modularhil.cli.options import parse_confidences as _parse_confidences
+from modularhil.graph import OBSERVATION_MODELS
 from modularhil.querying import ALGORITHMS
 from modularhil.selectors import BEYOND_SELECTORS, SELECTORS
 from modularhil.sim.engine import METRICS
@@ -100,7 +101,8 @@ def simulate(
         str,
         typer.Option(
             help=f"Module selector: {', '.join(SELECTORS)}; beyond the paper: "
-            f"{', '.join(BEYOND_SELECTORS)} (voi needs --evidence)."
+            f"{', '.join(BEYOND_SELECTORS)}, planner (voi and planner need --evidence; "
+            "the planner decides whether to ask too, so --algorithm is ignored)."
         ),
     ] = "graph",
     algorithm: AlgorithmOpt = "quc-wa",
@@ -133,6 +135,23 @@ def simulate(
             f"{MAX_EVIDENCE_MODULES} (it costs far more per trial).",
         ),
     ] = False,
+    observations: Annotated[
+        str | None,
+        typer.Option(
+            help="With --evidence: what the belief may read from an answer -- "
+            "answers-reveal-inputs (the synthetic expert's semantics, the default) or "
+            "changed-only (only whether the answer changed the module's output, as on a "
+            "real robot; exact belief only, at most 14 uncertain modules).",
+        ),
+    ] = None,
+    task_weight: Annotated[
+        float,
+        typer.Option(
+            min=0.0,
+            help="The planner's price of a failed task, in query-cost units "
+            "(--selector planner only).",
+        ),
+    ] = 10.0,
     as_json: JsonOpt = False,
 ) -> None:
     """Simulate one setting of the synthetic study and summarise the five metrics.
@@ -151,25 +170,55 @@ def simulate(
         )
     if selector == "voi" and not evidence:
         raise fail("--selector voi needs --evidence (it scores modules by the posterior belief)")
+    if selector == "planner" and not evidence:
+        raise fail("--selector planner needs --evidence (it plans over the posterior belief)")
+    if observations is not None and not evidence:
+        raise fail("--observations needs --evidence (it says what the belief may read)")
+    if observations is not None and observations not in OBSERVATION_MODELS:
+        raise fail(
+            f"unknown --observations {observations!r} (choose from {', '.join(OBSERVATION_MODELS)})"
+        )
     if algorithm not in ALGORITHMS:
         raise fail(f"unknown algorithm {algorithm!r} (choose from {', '.join(ALGORITHMS)})")
     if workload not in ("constant", "history"):
         raise fail(f"unknown workload {workload!r} (choose from constant, history)")
     try:
         world = WorldSetting(modules, structure, high, lo, k_low, query_cost, beta, expert)
-        method = Method(selector, algorithm, tau, lam, eps, evidence=evidence)
-        sel, alg = method.build()
+        method = Method(
+            selector,
+            algorithm,
+            tau,
+            lam,
+            eps,
+            evidence=evidence,
+            observations=observations,
+            task_weight=task_weight,
+        )
+        planned = selector == "planner"
+        sel, alg = (None, None) if planned else method.build()
     except ValueError as e:
         raise fail(str(e)) from None
     from modularhil.sim.engine import HistoryWorkload, run_trials
+    from modularhil.sim.evidence_episode import EXACT_UP_TO, planner_for
 
+    if (planned or observations == "changed-only") and k_low < modules - 1:
+        uncertain = (modules - 1 - k_low) * (0.0 < high < 1.0) + k_low * (0.0 < lo < 1.0)
+        if uncertain > EXACT_UP_TO:
+            raise fail(
+                f"{'the planner' if planned else '--observations changed-only'} needs the "
+                f"exact belief: at most {EXACT_UP_TO} modules with confidence strictly "
+                f"between 0 and 1, this setting has {uncertain}"
+            )
+    policy = planner_for(method) if planned else None
     schedule = HistoryWorkload() if workload == "history" else None
     tic = time.perf_counter()
     parts: list[dict[str, Any]] = []
     with progress_bar() as bar:
         task = bar.add_task(f"{trials} trials, N={modules}", total=trials)
         for chunk in trial_chunks(trials, modules, evidence):
-            parts.append(run_trials(world, sel, alg, chunk, seed, schedule, evidence=evidence))
+            parts.append(
+                run_trials(world, sel, alg, chunk, seed, schedule, evidence, observations, policy)
+            )
             bar.advance(task, len(chunk))
     wall = time.perf_counter() - tic
     import numpy as np
@@ -191,8 +240,15 @@ def simulate(
         "eps": eps,
         "workload": workload,
         "evidence": evidence,
+        "observations": observations or ("answers-reveal-inputs" if evidence else None),
         "seed": seed,
     }
+    if planned:
+        setting["task_weight"] = task_weight
+        setting["algorithm"] = None
+        setting["algorithm_ignored"] = (
+            f"--algorithm {algorithm} is ignored: the planner decides whether to ask"
+        )
     if as_json:
         typer.echo(json.dumps({"setting": setting, "metrics": stats, "trials": trials}, indent=2))
         return

@@ -12,8 +12,9 @@ import json
 from dataclasses import asdict
 from typing import Any
 
-from modularhil.method import Method
+from modularhil.method import PLANNER, Method
 from modularhil.sim.engine import METRICS, LogicTrial, TrialResult, horizon_for, play_trials
+from modularhil.sim.evidence_episode import planner_for
 from modularhil.sim.generator import WorldSetting, sample_trial
 
 WORLD_FIELDS = ("modules", "structure", "c_high", "c_low", "low", "query_cost", "beta", "expert")
@@ -38,12 +39,19 @@ def play_world(
     """Columns (see :data:`COLUMNS`) of every method's trials, in ``methods`` order."""
     w = WorldSetting(**world)
     ms = [Method(**m) for m in methods]
-    built = [m.build() for m in ms]
     horizon = horizon_for(w)
     cols: list[dict[str, list[Any]]] = [{c: [] for c in COLUMNS} for _ in ms]
     lts = [LogicTrial(sample_trial(w, seed, k)) for k in range(trials)]
-    for m, (sel, alg), col in zip(ms, built, cols, strict=True):
-        outcomes = play_trials(lts, sel, alg, horizon, evidence=m.evidence)
+    for m, col in zip(ms, cols, strict=True):
+        if m.selector == PLANNER:
+            outcomes = play_trials(
+                lts, None, None, horizon, observations=m.observations, policy=planner_for(m)
+            )
+        else:
+            sel, alg = m.build()
+            outcomes = play_trials(
+                lts, sel, alg, horizon, evidence=m.evidence, observations=m.observations
+            )
         for k, outcome in enumerate(outcomes):
             for f, c in zip(WORLD_FIELDS, WORLD_COLUMNS, strict=True):
                 col[c].append(getattr(w, f))

@@ -10,5 +10,13 @@ from modularhil.planning.exact import (
     PlanValue,
     optimum_at,
 )
+from modularhil.planning.policy import PlannerPolicy
 
-__all__ = ["ExactPlanner", "OptimumPoint", "PlanValue", "PlanningTooLarge", "optimum_at"]
+__all__ = [
+    "ExactPlanner",
+    "OptimumPoint",
+    "PlanValue",
+    "PlannerPolicy",
+    "PlanningTooLarge",
+    "optimum_at",
+]

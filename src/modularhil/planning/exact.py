@@ -340,8 +340,8 @@ def optimum_at(
         return OptimumPoint(lo[0], lo[1], lo[2], (low, low), 0.0, states)
     a, b = low, high
     for _ in range(steps):
-        if lo[0] - hi[0] <= tolerance:
-            break
+        if lo[0] - hi[0] <= tolerance or (a > 0 and b / a < 1.0 + 1e-3):
+            break  # bracketed, or the weights agree to 0.1%: the step between them is real
         mid = math.sqrt(a * b) if a > 0 else b / 2
         cur = measure(mid)
         states += cur[3]

@@ -18,13 +18,13 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from modularhil.driver import METRICS, Outcome
+from modularhil.driver import METRICS, Outcome, RecoveryPolicy
 from modularhil.querying import QueryingAlgorithm
 from modularhil.selectors.base import ModuleSelector
 from modularhil.sim.batched import run_batch, supports
 from modularhil.sim.decision_time import timed_episode, with_own_time
 from modularhil.sim.episode import HistoryWorkload, LogicEpisode, LogicTrial
-from modularhil.sim.evidence_episode import play_evidence
+from modularhil.sim.evidence_episode import play_evidence, play_planned
 from modularhil.sim.generator import WorldSetting, sample_trial
 
 __all__ = [
@@ -58,11 +58,13 @@ def horizon_for(setting: WorldSetting) -> int:
 
 def play_trials(
     trials: Sequence[LogicTrial],
-    selector: ModuleSelector,
-    algorithm: QueryingAlgorithm,
+    selector: ModuleSelector | None,
+    algorithm: QueryingAlgorithm | None,
     horizon: int,
     workload: HistoryWorkload | None = None,
     evidence: bool = False,
+    observations: str | None = None,
+    policy: RecoveryPolicy | None = None,
 ) -> list[Outcome]:
     """Outcomes of playing each trial with one method: with the evidence-aware option
     (:func:`modularhil.sim.evidence_episode.play_evidence`) when ``evidence``; else
@@ -70,9 +72,17 @@ def play_trials(
     are static; else one episode at a time. Either way each trial's Computation Time is
     its own selector and algorithm time, from playing it alone
     (:func:`~modularhil.sim.decision_time.timed_episode`); the batched path checks that
-    this replay played the same episode."""
+    this replay played the same episode. ``policy`` (a planner): every decision is
+    its own, on the forward-filtered belief (``selector`` and ``algorithm`` unused);
+    ``observations``: what an evidence-aware belief reads (default: the graph's)."""
+    if policy is not None:
+        return [play_planned(lt, policy, horizon, workload, observations) for lt in trials]
+    if selector is None or algorithm is None:
+        raise ValueError("play_trials needs a selector and an algorithm, or a policy")
     if evidence:
-        return [play_evidence(lt, selector, algorithm, horizon, workload) for lt in trials]
+        return [
+            play_evidence(lt, selector, algorithm, horizon, workload, observations) for lt in trials
+        ]
     if workload is None and supports(selector, algorithm):
         batched = run_batch(trials, selector, algorithm, horizon)
         return [
@@ -84,20 +94,24 @@ def play_trials(
 
 def run_trials(
     setting: WorldSetting,
-    selector: ModuleSelector,
-    algorithm: QueryingAlgorithm,
+    selector: ModuleSelector | None,
+    algorithm: QueryingAlgorithm | None,
     trials: int | Sequence[int],
     seed: int = 0,
     workload: HistoryWorkload | None = None,
     evidence: bool = False,
+    observations: str | None = None,
+    policy: RecoveryPolicy | None = None,
 ) -> dict[str, npt.NDArray[np.float64]]:
     """Play trials (a count, or explicit indices) of one cell; one array per metric
-    (``evidence``: with the evidence-aware option, as in :func:`play_trials`)."""
+    (``evidence``, ``observations``, ``policy``: as in :func:`play_trials`)."""
     indices = range(trials) if isinstance(trials, int) else trials
     horizon = horizon_for(setting)
     cols: dict[str, list[float]] = {m: [] for m in METRICS}
     lts = [LogicTrial(sample_trial(setting, seed, k)) for k in indices]
-    outcomes = play_trials(lts, selector, algorithm, horizon, workload, evidence)
+    outcomes = play_trials(
+        lts, selector, algorithm, horizon, workload, evidence, observations, policy
+    )
     for k, outcome in zip(indices, outcomes, strict=True):
         for m, v in TrialResult(k, outcome).metrics().items():
             cols[m].append(v)

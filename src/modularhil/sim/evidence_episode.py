@@ -25,11 +25,20 @@ from modularhil.belief import ExactBelief, SampledBelief
 from modularhil.belief.filtered import FilteredBelief
 from modularhil.driver import Outcome, RecoveryPolicy, drive, drive_policy
 from modularhil.evidence_aware import EvidenceAware
+from modularhil.method import Method
+from modularhil.planning import PlannerPolicy
 from modularhil.querying import KnownFailureGuard, QueryingAlgorithm
 from modularhil.selectors.base import ModuleSelector
 from modularhil.sim.episode import HistoryWorkload, LogicEpisode, LogicTrial
 
-__all__ = ["EvidenceEpisode", "KnownFailureGuard", "gate_belief", "play_evidence", "play_planned"]
+__all__ = [
+    "EvidenceEpisode",
+    "KnownFailureGuard",
+    "gate_belief",
+    "planner_for",
+    "play_evidence",
+    "play_planned",
+]
 
 EXACT_UP_TO = 14
 """Enumerate fault vectors while at most this many modules are uncertain."""
@@ -98,6 +107,12 @@ def play_evidence(
     what the belief may read, default the graph's)."""
     ep = EvidenceEpisode(trial, workload, observations=observations)
     return drive(ep, selector, ep.guard(algorithm), horizon)
+
+
+def planner_for(method: Method) -> PlannerPolicy:
+    """The planner a method names (:data:`~modularhil.method.PLANNER`): exact planning
+    with its task weight, re-read at every decision."""
+    return PlannerPolicy(method.task_weight, lookahead=None)
 
 
 def play_planned(
