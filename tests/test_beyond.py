@@ -6,15 +6,16 @@ from typer.testing import CliRunner
 
 from modularhil.cli import app
 from modularhil.experiments.beyond import compare, run_beyond
-from modularhil.experiments.beyond_figure import beyond_section, draw_beyond
+from modularhil.experiments.beyond_figure import beyond_section, draw_beyond, planning_section
 from modularhil.experiments.grids import BeyondGrid
+from modularhil.experiments.planning_study import play_planning_world, summarise
 
 SMALL = BeyondGrid(overlap=((1.0, 0.1), (0.8, 0.3)), structures=("all-and",), experts=(1.0,))
 
 
 def test_rows_are_paired_and_the_comparison_flags_nothing_spurious():
     rows = run_beyond(SMALL, trials=30, seed=0)
-    assert len(rows) == 2 * 30 * 4
+    assert len(rows) == 2 * 30 * 5  # paper, evidence (both observation models), voi, hybrid
     table = {(t["c_high"], t["c_low"]): t for t in compare(rows)}
     easy, hard = table[(1.0, 0.1)], table[(0.8, 0.3)]
     # identical where confidences do not overlap
@@ -23,6 +24,8 @@ def test_rows_are_paired_and_the_comparison_flags_nothing_spurious():
     # where they overlap, the paper's rules get stuck and the evidence recovers
     assert hard["paper_task_cost"] > 0.4 and hard["evidence_task_cost"] < 0.15
     assert not hard["evidence_worse"] and not easy["evidence_worse"]
+    # where confidences do not overlap a robot's own observations suffice too
+    assert easy["evidence-changed_task_cost"] == 0.0
 
     def strip(rs):  # computation time aside, the same seed gives the same rows
         return [{k: v for k, v in r.items() if k != "computation_time_s"} for r in rs]
@@ -57,3 +60,34 @@ def test_reproduce_with_beyond_writes_its_section(tmp_path):
     assert r.exit_code == 0, r.output
     assert "## Beyond the paper" in (tmp_path / "report.md").read_text()
     assert (tmp_path / "beyond.png").exists() and (tmp_path / "beyond.parquet").exists()
+
+
+def test_planning_study_pairs_the_planner_with_its_optimum(tmp_path):
+    world = {
+        "modules": 5,
+        "structure": "all-and",
+        "c_high": 0.7,
+        "c_low": 0.4,
+        "low": 3,
+        "query_cost": 0.32,
+        "beta": 0.0,
+        "expert": 1.0,
+    }
+    rows = play_planning_world(world, "changed-only", trials=12, seed=2)
+    assert {r["method"] for r in rows} == {"paper", "evidence", "planner", "optimum"}
+    assert len(rows) == 4 * 12
+    summary = {e["method"]: e for e in summarise(rows)}
+
+    # the optimum's expectation: never more than the evidence-aware loop's objective
+    def objective(e):
+        return e["query_cost"] + 10.0 * e["task_cost"]
+
+    assert objective(summary["optimum"]) <= objective(summary["evidence"]) + 3 * max(
+        summary["evidence"]["query_cost_se"], 0.05
+    )
+    assert summary["planner"]["query_cost_se"] == 0.0  # the reference of the pairing
+    assert summary["paper"]["task_cost"] > summary["planner"]["task_cost"]
+    paths = draw_beyond(run_beyond(SMALL, trials=4, seed=1), tmp_path, list(summary.values()))
+    assert paths[0].stat().st_size > 0
+    text = planning_section(list(summary.values()), 12)
+    assert "Exact optimum" in text and "changed-only" in text

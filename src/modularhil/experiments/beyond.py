@@ -6,7 +6,10 @@ Over :class:`~modularhil.experiments.grids.BeyondGrid` (the confidence-overlap p
 
 - ``paper``: GraphQuery + QUC-WA on the paper's confidences (prior until answered);
 - ``evidence``: GraphQuery + QUC-WA on posterior confidences, with the guard that
-  never repeats an execution the evidence says must fail;
+  never repeats an execution the evidence says must fail, the belief reading what the
+  synthetic expert reveals (``answers-reveal-inputs``);
+- ``evidence-changed``: the same with a robot's observations only (``changed-only``:
+  whether each answer changed the module's output, and the execution outcomes);
 - ``evidence-voi``: the value-of-information selector + QUC-WA, evidence-aware;
 - ``hybrid``: HybridQuery (each module's proxy by its gate) + QUC-WA, paper's rules.
 
@@ -31,6 +34,7 @@ from modularhil.pool import run_jobs
 METHODS: dict[str, Method] = {
     "paper": Method("graph", "quc-wa"),
     "evidence": Method("graph", "quc-wa", evidence=True),
+    "evidence-changed": Method("graph", "quc-wa", evidence=True, observations="changed-only"),
     "evidence-voi": Method("voi", "quc-wa", evidence=True),
     "hybrid": Method("hybrid", "quc-wa"),
 }
@@ -38,6 +42,7 @@ METHODS: dict[str, Method] = {
 LABELS = {
     "paper": "GraphQuery + QUC-WA (paper)",
     "evidence": "GraphQuery + QUC-WA, evidence-aware",
+    "evidence-changed": "GraphQuery + QUC-WA, evidence-aware, changed-only",
     "evidence-voi": "ValueOfInformation + QUC-WA, evidence-aware",
     "hybrid": "HybridQuery + QUC-WA (paper's rules)",
 }
@@ -94,7 +99,7 @@ def compare(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
             entry[f"{m}_task_cost"] = sum(r["task_cost"] for r in rs) / len(rs)
             entry[f"{m}_query_cost"] = sum(r["query_cost"] for r in rs) / len(rs)
         paper = sorted(ms["paper"], key=lambda r: r["trial"])
-        for m in ("evidence", "evidence-voi", "hybrid"):
+        for m in ("evidence", "evidence-changed", "evidence-voi", "hybrid"):
             if m not in ms:
                 continue
             ev = sorted(ms[m], key=lambda r: r["trial"])

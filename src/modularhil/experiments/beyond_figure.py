@@ -13,13 +13,21 @@ from modularhil.experiments.grids import BEYOND_OVERLAP as OVERLAP
 COLOURS = {
     "paper": "#9e3d3d",
     "evidence": "#2b7bba",
+    "evidence-changed": "#7a5cb8",
     "evidence-voi": "#4f9d4f",
     "hybrid": "#c88a2e",
 }
 STYLES = {1.0: "-", 0.8: "--", 0.6: ":"}
 
 
-def draw_beyond(rows: Sequence[dict[str, Any]], out: Path) -> list[Path]:
+def draw_beyond(
+    rows: Sequence[dict[str, Any]],
+    out: Path,
+    planning: Sequence[dict[str, Any]] | None = None,
+) -> list[Path]:
+    """beyond.png/pdf: Task and Query Cost of every method over the overlap grid, and
+    (``planning``: :func:`~modularhil.experiments.planning_study.summarise` rows) a row
+    with the planner and the exact optimum beside them on the small worlds."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -27,8 +35,9 @@ def draw_beyond(rows: Sequence[dict[str, Any]], out: Path) -> list[Path]:
 
     table = compare(rows)
     structures = list(dict.fromkeys(r["structure"] for r in rows))
+    nrows = 3 if planning else 2
     fig, axes = plt.subplots(
-        2, len(structures), figsize=(3.3 * len(structures), 6.0), squeeze=False
+        nrows, len(structures), figsize=(3.3 * len(structures), 3.0 * nrows + 0.6), squeeze=False
     )
     xs = list(range(len(OVERLAP)))
     ticks = [f"({h:g},{lo:g})" for h, lo in OVERLAP]
@@ -61,13 +70,15 @@ def draw_beyond(rows: Sequence[dict[str, Any]], out: Path) -> list[Path]:
             ax.set_title(f"{s}: {'Task Cost' if i == 0 else 'Query Cost'}", fontsize=9)
             ax.grid(alpha=0.3)
     handles, labels = axes[0][0].get_legend_handles_labels()
+    if planning:
+        _draw_planning(axes[2], planning)
     fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=7, frameon=False)
     fig.suptitle(
         "Beyond the paper: evidence-aware recovery over overlapping confidences "
         "(N=10, 3 low modules, Q=0.32)",
         fontsize=10,
     )
-    fig.tight_layout(rect=(0, 0.1, 1, 0.96))
+    fig.tight_layout(rect=(0, 0.12 if planning is None else 0.09, 1, 0.96))
     paths = []
     for ext in ("png", "pdf"):
         p = out / f"beyond.{ext}"
@@ -75,6 +86,99 @@ def draw_beyond(rows: Sequence[dict[str, Any]], out: Path) -> list[Path]:
         paths.append(p)
     plt.close(fig)
     return paths
+
+
+PLAN_COLOURS = {
+    "paper": "#9e3d3d",
+    "evidence": "#2b7bba",
+    "planner": "#2e8b57",
+    "optimum": "#555555",
+}
+
+
+def _draw_planning(axes: Any, summary: Sequence[dict[str, Any]]) -> None:
+    """Query Cost per method with the paired standard error against the planner (bars),
+    Task Cost written above, one panel per (world, observation model)."""
+    from modularhil.experiments.planning_study import METHODS as PLAN_METHODS
+
+    keys = list(dict.fromkeys((e["c_high"], e["c_low"], e["observations"]) for e in summary))
+    for ax, (hi, lo, obs) in zip(axes, keys, strict=False):
+        es = {
+            e["method"]: e
+            for e in summary
+            if (e["c_high"], e["c_low"], e["observations"]) == (hi, lo, obs)
+        }
+        ms = [m for m in PLAN_METHODS if m in es]
+        xs = list(range(len(ms)))
+        ax.bar(
+            xs,
+            [es[m]["query_cost"] for m in ms],
+            yerr=[es[m]["query_cost_se"] for m in ms],
+            color=[PLAN_COLOURS[m] for m in ms],
+            capsize=3,
+        )
+        for x, m in zip(xs, ms, strict=True):
+            ax.text(
+                x,
+                es[m]["query_cost"] + es[m]["query_cost_se"] + 0.03,
+                f"TC {es[m]['task_cost']:.2f}",
+                ha="center",
+                fontsize=6,
+            )
+        short = {"evidence": "evidence-aware"}
+        ax.set_xticks(xs, [short.get(m, m) for m in ms], fontsize=7)
+        ax.set_title(f"N=8 ({hi:g}, {lo:g}), {obs}: Query Cost", fontsize=8)
+        ax.grid(alpha=0.3, axis="y")
+    for ax in axes[len(keys) :]:
+        ax.axis("off")
+
+
+def planning_section(summary: Sequence[dict[str, Any]], trials: int) -> str:
+    """Markdown: the planner and the exact optimum beside the paper's method."""
+    from modularhil.experiments.planning_study import LABELS as PLAN_LABELS
+    from modularhil.experiments.planning_study import METHODS as PLAN_METHODS
+
+    lines = [
+        "### The planner and the exact optimum",
+        "",
+        "On small worlds (N = 8, all-AND, 3 low modules, Q = 0.32, c_expert = 1) the "
+        "exact optimum is computable: dynamic programming over the robot's belief states "
+        "(modularhil.planning). The planner plays it, deciding at once which module to ask "
+        "and whether (task weight 10: a failed task is worth 10 query-cost units); the "
+        "optimum row is its expected value on each trial's graph, an exact sum over the "
+        "graph's fault vectors. Each world is read under both observation models: what "
+        "the synthetic expert reveals (answers-reveal-inputs) and what a robot sees "
+        "(changed-only). "
+        f"Means over {trials} paired trials; +- is the standard error of the paired "
+        "difference to the planner on the same trials.",
+        "",
+        "| world | observations | method | Task Cost | Query Cost | Failed Attempts | "
+        "Query Cost - planner |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for e in summary:
+        if e["method"] not in PLAN_METHODS:
+            continue
+        lines.append(
+            f"| ({e['c_high']:g}, {e['c_low']:g}) | {e['observations']} | "
+            f"{PLAN_LABELS[e['method']]} | {e['task_cost']:.2f} | {e['query_cost']:.2f} | "
+            f"{e['failed_attempts']:.2f} | "
+            + (
+                "-"
+                if e["method"] == "planner"
+                else f"{e['query_cost_diff']:+.2f} +- {e['query_cost_se']:.2f}"
+            )
+            + " |"
+        )
+    lines += [
+        "",
+        "The optimum executes early and often: an execution costs no query and tests the "
+        "whole pipeline, so it spends failed attempts the evidence-aware loop does not. "
+        "With the robot's observations only (changed-only) every method asks more, and "
+        "the optimum's lead over the evidence-aware loop grows.",
+        "",
+    ]
+    return "\n".join(lines)
 
 
 def beyond_section(rows: Sequence[dict[str, Any]], trials: int) -> str:
@@ -91,8 +195,12 @@ def beyond_section(rows: Sequence[dict[str, Any]], trials: int) -> str:
         "own output, and each execution's outcome (never the hidden fault vector), hands "
         "the posterior confidences to the selector and the querying algorithm, discounts "
         "answers whose value shows a faulty upstream, and never repeats an execution the "
-        "evidence says must fail. `evidence-voi` asks where an answer most raises the exact "
-        "success probability per unit cost.",
+        "evidence says must fail. That belief reads each answer's value, which the "
+        "synthetic expert reveals (answers-reveal-inputs: an answer's truth value is a free "
+        "test of everything upstream); `evidence-changed` is the same loop reading only "
+        "what a robot sees (changed-only: whether the answer changed the module's output, "
+        "and the execution outcomes). `evidence-voi` asks where an answer most raises the "
+        "exact success probability per unit cost.",
         "",
         f"Mean Task Cost / Query Cost over {trials} paired trials per setting "
         "(the same trials for every method):",
@@ -111,6 +219,7 @@ def beyond_section(rows: Sequence[dict[str, Any]], trials: int) -> str:
         )
     worse = [t for t in table if t.get("evidence_worse")]
     worse_voi = [t for t in table if t.get("evidence-voi_worse")]
+    worse_changed = [t for t in table if t.get("evidence-changed_worse")]
     lines += [
         "",
         f"Settings where the evidence-aware GraphQuery + QUC-WA has a higher Task Cost than "
@@ -126,19 +235,18 @@ def beyond_section(rows: Sequence[dict[str, Any]], trials: int) -> str:
             )
             + ")"
         )
+        + f"; with changed-only observations: {len(worse_changed)}"
         + f"; for ValueOfInformation: {len(worse_voi)}; for HybridQuery (no evidence): "
         + f"{sum(bool(t.get('hybrid_worse')) for t in table)}.",
         "",
-        "A lower bound for any method with this evidence: every faulty module must be "
-        "answered once (nothing else changes its output), so Query Cost >= E[#faulty] x Q "
-        "(1.06 at (0.8, 0.3) and 1.15 at (0.7, 0.4) for N = 10, all-AND). An answer fixes a "
-        "module only when everything upstream is right, so answering in topological order "
-        "with free executions between answers needs about E[position of the last faulty "
-        "module] answers (about 7 of 9 at (0.7, 0.4), Query Cost about 2.2); group tests "
-        "(a downstream answer certifying its ancestors) do not pay at fault rates of 0.3-0.6 "
-        "(individual testing is optimal for rates above 0.38).",
+        "There is no simple lower bound here: a clairvoyant must answer every faulty "
+        "module, but a robot must also find them, and the exact optimum (next section) "
+        "does it by group testing -- it executes first, a free test of the whole "
+        "pipeline, asks the low-confidence modules, and skips a module whenever a later "
+        "answer proves it right.",
         "",
-        "What the expert's answers reveal under the gate semantics: an answer is the "
+        "What the expert's answers reveal under the gate semantics (the synthetic "
+        "expert's observation model, answers-reveal-inputs): an answer is the "
         "module's correct output for its inputs at that moment, so in an AND chain an answer "
         "True (with c_expert = 1) means every module upstream is correct, and an answer False "
         "means some module upstream is wrong; whether it differed from the module's own "

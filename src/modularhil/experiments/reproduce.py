@@ -18,11 +18,13 @@ from typing import Any
 import pandas as pd
 
 from modularhil.experiments.beyond import run_beyond
-from modularhil.experiments.beyond_figure import beyond_section, draw_beyond
+from modularhil.experiments.beyond_figure import beyond_section, draw_beyond, planning_section
 from modularhil.experiments.checks import build_report
 from modularhil.experiments.claims import TIMING_CELLS
 from modularhil.experiments.figures import Summary, draw_all
 from modularhil.experiments.grids import FIGURE_NAMES, BeyondGrid, cells_for
+from modularhil.experiments.planning_study import run_planning
+from modularhil.experiments.planning_study import summarise as summarise_planning
 from modularhil.experiments.runner import Progress, check_workers, run_cells
 from modularhil.experiments.store import summarise, write_atomic_csv, write_atomic_parquet
 from modularhil.experiments.timing import repeated_timing
@@ -37,6 +39,10 @@ class Reproduction:
     grid_wall_s: float
     figures: list[Path]
     report: Path
+
+
+PLANNING_TRIALS = 25
+"""Trials per world of the planner study (each trial solves the exact optimum once)."""
 
 
 def figure_names(only: list[str] | None) -> tuple[str, ...]:
@@ -58,6 +64,19 @@ def _beyond_rows(out: Path, trials: int, seed: int, workers: int | None) -> list
     rows = run_beyond(BeyondGrid(), trials, seed, workers or os.cpu_count() or 1)
     write_atomic_parquet(pd.DataFrame(rows), path)
     (out / "beyond.json").write_text(json.dumps({"trials": trials, "seed": seed}))
+    return rows
+
+
+def _planning_rows(out: Path, seed: int, workers: int | None) -> list[dict[str, Any]]:
+    """The planner study's rows (kept in planning.parquet; reused when the seed matches)."""
+    path = out / "planning.parquet"
+    meta = out / "planning.json"
+    want = {"trials": PLANNING_TRIALS, "seed": seed}
+    if path.exists() and meta.exists() and json.loads(meta.read_text()) == want:
+        return list(pd.read_parquet(path).to_dict("records"))
+    rows = run_planning(PLANNING_TRIALS, seed, workers or os.cpu_count() or 1)
+    write_atomic_parquet(pd.DataFrame(rows), path)
+    meta.write_text(json.dumps(want))
     return rows
 
 
@@ -107,8 +126,10 @@ def reproduce(
     text = build_report(summ, trials, seed, wall, list(names), timing)
     if beyond if beyond is not None else only is None:
         rows = _beyond_rows(out, trials, seed, workers)
-        figures += draw_beyond(rows, out)
+        planning = summarise_planning(_planning_rows(out, seed, workers))
+        figures += draw_beyond(rows, out, planning)
         text = text.rstrip("\n") + "\n\n" + beyond_section(rows, trials)
+        text = text.rstrip("\n") + "\n\n" + planning_section(planning, PLANNING_TRIALS)
     tmp = report.with_name("report.md.tmp")
     tmp.write_text(text, encoding="utf-8")
     tmp.replace(report)

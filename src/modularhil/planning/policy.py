@@ -63,6 +63,11 @@ class PlannerPolicy:
             p.forget()  # bounded memory: a lookahead re-plans what it needs
         return p
 
+    @property
+    def planner(self) -> ExactPlanner | None:
+        """The planner of the last graph played (its memo holds that graph's values)."""
+        return self._planner
+
     def next_query(self, state: RoundState, view: SelectionView) -> int | None:
         belief = view.belief
         if not isinstance(belief, FilteredBelief):
