@@ -35,15 +35,17 @@ sys.path[0] = str(ROOT / "src")  # keep this folder (selectors.py) off the path
 
 import numpy as np  # noqa: E402
 
-from modularhil.driver import Outcome, drive  # noqa: E402
+from modularhil.driver import Outcome, drive, drive_policy  # noqa: E402
 from modularhil.graph import ModuleGraph, chain  # noqa: E402
 from modularhil.method import Method  # noqa: E402
 from modularhil.planning import ExactPlanner, optimum_at  # noqa: E402
+from modularhil.querying import RoundState  # noqa: E402
 from modularhil.sim.engine import horizon_for  # noqa: E402
 from modularhil.sim.enumerated import expected_metrics  # noqa: E402
 from modularhil.sim.episode import LogicEpisode, LogicTrial  # noqa: E402
 from modularhil.sim.evidence_episode import planner_for, play_evidence, play_planned  # noqa: E402
 from modularhil.sim.generator import WorldSetting, sample_trial  # noqa: E402
+from modularhil.view import SelectionView  # noqa: E402
 
 METHODS = {
     "paper (graph + quc-wa)": Method("graph", "quc-wa"),
@@ -92,18 +94,69 @@ def player(method: Method, horizon: int) -> Callable[[LogicTrial], Outcome]:
     return lambda lt: drive(LogicEpisode(lt), sel, alg, horizon)
 
 
+class AskTheActionUntilTrue:
+    """Each round: ask about the action module, then execute. With a noisy expert an
+    answer flipped to True makes the action's output True whatever its inputs, and
+    the synthetic world counts that execution a success: a bound on what the world's
+    Task Cost rewards, not a method (see the closing table)."""
+
+    def next_query(self, state: RoundState, view: SelectionView) -> int | None:
+        return len(view) - 1 if state.queries_this_round == 0 else None
+
+    def stop_after_query(self, state: RoundState, view: SelectionView) -> bool:
+        return True
+
+
+def large_worlds(trials: int) -> None:
+    """Large N with a noisy expert: the issue's targets (Task Cost <= 0.10 at Query Cost
+    <= 10 at N = 25 and 50) against what the world itself rewards."""
+    print(
+        "\n## large N, all-AND (0.8, 0.3), c_expert = 0.8, seed 7 (exact planning "
+        "does not reach here: 24-49 uncertain modules)"
+    )
+    print(f"{'N':>3} {'method':34} {'TC':>6} {'QC':>7} {'FA':>6} {'ms/trial':>9}")
+    for n in (25, 50):
+        setting = WorldSetting(n, "all-and", 0.8, 0.3, 3, 0.32, 0.0, 0.8)
+        horizon = horizon_for(setting)
+        lts = [LogicTrial(sample_trial(setting, 7, k)) for k in range(trials)]
+        players: dict[str, Callable[[LogicTrial], Outcome]] = {
+            name: player(m, horizon) for name, m in METHODS.items() if m.selector != "planner"
+        }
+
+        def ask(lt: LogicTrial, horizon: int = horizon) -> Outcome:
+            return drive_policy(LogicEpisode(lt), AskTheActionUntilTrue(), horizon)
+
+        players["ask the action until it says True"] = ask
+        for name, play in players.items():
+            tic = time.perf_counter()
+            outs = [play(lt) for lt in lts]
+            ms = 1000 * (time.perf_counter() - tic) / len(lts)
+            tc = sum(not o.success for o in outs) / len(outs)
+            qc = sum(o.query_cost for o in outs) / len(outs)
+            fa = sum(o.failed_attempts for o in outs) / len(outs)
+            print(f"{n:3d} {name:34} {tc:6.2f} {qc:7.2f} {fa:6.2f} {ms:9.1f}")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="N = 5 worlds, a sure expert only")
+    ap.add_argument("--skip-small", action="store_true", help="only the --large table")
     ap.add_argument("--worlds", type=int, default=3, help="worlds per group (default 3)")
     ap.add_argument("--csv", type=Path, help="also write the table here")
+    ap.add_argument(
+        "--large",
+        type=int,
+        default=0,
+        metavar="TRIALS",
+        help="also play N = 25 and 50 with a noisy expert, TRIALS trials each",
+    )
     args = ap.parse_args()
     print(
         f"# planning benchmark on {platform.processor() or platform.machine()}, "
         f"python {platform.python_version()}"
     )
-    rows = []
-    for kind, n, hi, lo, ce, base in groups(args.quick, args.worlds):
+    rows: list[dict[str, object]] = []
+    for kind, n, hi, lo, ce, base in [] if args.skip_small else groups(args.quick, args.worlds):
         horizon = horizon_for(WorldSetting(n))
         for obs in OBSERVATIONS:
             ws = [g.replace(observations=obs) for g in base]
@@ -159,13 +212,16 @@ def main() -> int:
                     f"{r['failed_attempts']:5.2f} {r['optimum_query_cost']:7.3f} "
                     f"{100 * r['gap']:6.1f}%"
                 )
-    planner_rows = [r for r in rows if r["method"].startswith("planner")]
-    worst = max(r["gap"] for r in planner_rows)
-    print(
-        f"\nplanner's worst gap {100 * worst:.2f}% "
-        f"(target {100 * TARGET_GAP:.0f}%): {'met' if worst <= TARGET_GAP else 'NOT met'}"
-    )
-    if args.csv:
+    gaps = [float(r["gap"]) for r in rows if str(r["method"]).startswith("planner")]
+    if gaps:
+        worst = max(gaps)
+        print(
+            f"\nplanner's worst gap {100 * worst:.2f}% "
+            f"(target {100 * TARGET_GAP:.0f}%): {'met' if worst <= TARGET_GAP else 'NOT met'}"
+        )
+    if args.large:
+        large_worlds(args.large)
+    if args.csv and rows:
         with args.csv.open("w", newline="") as f:
             w = csv.DictWriter(f, fieldnames=list(rows[0]))
             w.writeheader()
