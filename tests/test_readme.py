@@ -46,6 +46,13 @@ def test_custom_selector_example(tmp_path, monkeypatch):
     assert run_block(python_blocks()[2], tmp_path, monkeypatch) == ["0"]
 
 
+def test_planning_example_prints_what_it_says(tmp_path, monkeypatch):
+    """The exact planner's example: its printed line is the one its comment states."""
+    (block,) = [b for b in python_blocks() if "ExactPlanner" in b]
+    stated = re.search(r"# prints: (.*?) \(", block).group(1)
+    assert run_block(block, tmp_path, monkeypatch) == [stated]
+
+
 def test_quick_start_block_has_exactly_two_commands():
     text = README.read_text()
     section = text.split("## Quick start", 1)[1]

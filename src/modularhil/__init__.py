@@ -30,7 +30,16 @@ from modularhil.events import (
     UnansweredQuery,
 )
 from modularhil.evidence_aware import Belief, EvidenceAware
-from modularhil.graph import STATE, Gate, GraphError, Module, ModuleGraph, PastQuery, chain
+from modularhil.graph import (
+    OBSERVATION_MODELS,
+    STATE,
+    Gate,
+    GraphError,
+    Module,
+    ModuleGraph,
+    PastQuery,
+    chain,
+)
 from modularhil.graphfile import graph_from_dict, graph_from_text, load_graph, save_graph
 from modularhil.method import Method
 from modularhil.objectives import (
@@ -81,6 +90,7 @@ __version__ = "0.1.0"
 __all__ = [
     "ALGORITHMS",
     "MIP",
+    "OBSERVATION_MODELS",
     "SELECTORS",
     "STATE",
     "Answer",

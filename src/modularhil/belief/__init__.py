@@ -4,7 +4,10 @@ The paper's confidences change only through queries. A belief conditions the pri
 confidences on what the robot observes (:mod:`modularhil.belief.evidence`): answers,
 read through the known gates, whether they differed from the module's own output,
 and execution outcomes. :class:`ExactBelief` enumerates fault vectors (small graphs
-or few uncertain modules); :class:`SampledBelief` uses particles (any size).
+or few uncertain modules); :class:`SampledBelief` uses particles (any size); both read
+answer values as known (the ``answers-reveal-inputs`` observation model).
+:class:`FilteredBelief` is exact under either model, answer values latent under
+``changed-only``.
 :func:`posterior_view` hands the posterior to every existing selector; both beliefs
 are a :class:`~modularhil.evidence_aware.Belief`, so ``EvidenceAware(world, belief)``
 puts one in front of any episode world.
@@ -21,6 +24,7 @@ from modularhil.belief.evidence import (
     cache_after,
 )
 from modularhil.belief.exact import ExactBelief
+from modularhil.belief.filtered import FilteredBelief
 from modularhil.belief.posterior import FaultBelief, posterior_view
 from modularhil.belief.sampled import SampledBelief
 
@@ -30,6 +34,7 @@ __all__ = [
     "ExactBelief",
     "Executed",
     "FaultBelief",
+    "FilteredBelief",
     "InconsistentEvidenceError",
     "PackedWorld",
     "SampledBelief",
