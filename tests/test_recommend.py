@@ -109,3 +109,20 @@ def test_beyond_methods_are_candidates_and_win_where_confidences_overlap():
     assert len(candidates(beyond=True)) == len(candidates()) + 4
     rec = recommend(WorldSetting(10, "all-and", 0.8, 0.3), trials=60, beyond=True)
     assert rec.chosen.evidence
+
+
+def test_the_planner_is_a_candidate_where_it_is_tractable():
+    from modularhil.experiments.recommend import PLANNER, candidates, planner_fits, recommend
+    from modularhil.sim.generator import WorldSetting
+
+    small = WorldSetting(5, "all-and", 0.7, 0.4)
+    assert planner_fits(small) and not planner_fits(WorldSetting(20, "all-and", 0.8, 0.3))
+    assert PLANNER in candidates(beyond=True, world=small)
+    assert PLANNER not in candidates(beyond=True, world=WorldSetting(20, "all-and", 1.0, 0.1))
+    assert PLANNER not in candidates(beyond=False, world=small)
+    rec = recommend(small, trials=20, beyond=True)
+    rows = {r.method: r for r in rec.table}
+    assert PLANNER in rows
+    # a task weight of 10 makes failing dear: the planner never fails the task here
+    planner = rows[PLANNER].mean
+    assert planner["task_cost"] == 0.0

@@ -36,11 +36,33 @@ BEYOND_CANDIDATES = (
 """Beyond the paper: the evidence-aware option and the two new selectors."""
 
 
-def candidates(beyond: bool = False) -> list[Method]:
+PLANNER = Method("planner", evidence=True)
+"""Beyond the paper: the exact planner, a candidate where it is tractable."""
+PLANNER_MAX_N = 8
+"""Largest N (counting the state) the planner is ranked at (seconds per trial there)."""
+
+
+def planner_fits(world: WorldSetting) -> bool:
+    """Whether the exact planner plays ``world``: its belief is exact (at most 14
+    uncertain modules) and N is small enough for seconds per trial."""
+    k = min(world.low, world.modules - 1)
+    uncertain = (world.modules - 1 - k) * (0.0 < world.c_high < 1.0) + k * (
+        0.0 < world.c_low < 1.0
+    )
+    return world.modules <= PLANNER_MAX_N and uncertain <= 14
+
+
+def candidates(beyond: bool = False, world: WorldSetting | None = None) -> list[Method]:
     """Every selector/algorithm pair (MIP left out: it returns BruteForce's choice,
-    slower), and with ``beyond`` the evidence-aware methods too."""
+    slower), and with ``beyond`` the evidence-aware methods too, and the planner when
+    ``world`` and its neighbouring settings are small enough for it."""
     paper = [Method(s, a) for s in SELECTOR_NAMES for a in ALGORITHM_NAMES]
-    return paper + (list(BEYOND_CANDIDATES) if beyond else [])
+    if not beyond:
+        return paper
+    extra = list(BEYOND_CANDIDATES)
+    if world is not None and all(planner_fits(w) for w in [world, *neighbours(world)]):
+        extra.append(PLANNER)
+    return paper + extra
 
 
 def world_from_graph(graph: ModuleGraph) -> WorldSetting:
@@ -151,7 +173,7 @@ def recommend(
     for m in order:
         if m not in RANKABLE:
             raise ValueError(f"unknown metric {m!r} (choose from {', '.join(RANKABLE)})")
-    methods = methods or candidates(beyond)
+    methods = methods or candidates(beyond, world)
     table = score(world, methods, trials, seed)
     steps: list[str] = []
     pool = table
