@@ -596,26 +596,26 @@ class PackedWorld:
 # ---- what both beliefs share ------------------------------------------------------------
 
 
-class PackedBelief:
-    """A weighted set of fault vectors stored as bit rows (the beliefs' common part).
-
-    Subclasses set ``world``, ``_notz`` (row i: vectors with module i correct),
-    ``_full`` (all ``_width`` bits set) and ``_evidence``, and implement
-    :meth:`_weights` and :meth:`fault_probability`.
-    """
+class BeliefRecord:
+    """What every belief over fault vectors shares: its world, the evidence it was given
+    (in order), and the evidence-aware option's :class:`~modularhil.evidence_aware.Belief`
+    face. Subclasses implement :meth:`update`, :meth:`fault_probability`,
+    :meth:`success_probability` and :meth:`answer_validity`."""
 
     world: PackedWorld
-    _notz: list[int]
-    _full: int
-    _width: int
     _evidence: list[Evidence]
-
-    def _weights(self) -> FloatArray:
-        """Posterior weight of every stored vector (summing to 1)."""
-        raise NotImplementedError
 
     def fault_probability(self) -> FloatArray:
         """Posterior P(module i faulty | evidence), topological order."""
+        raise NotImplementedError
+
+    def success_probability(self, cache: Mapping[int, bool] | None = None) -> float:
+        raise NotImplementedError
+
+    def answer_validity(self, cache: Mapping[int, bool] | None = None) -> dict[int, float]:
+        raise NotImplementedError
+
+    def update(self, item: Evidence) -> None:
         raise NotImplementedError
 
     @property
@@ -626,10 +626,6 @@ class PackedBelief:
     def evidence(self) -> tuple[Evidence, ...]:
         """The evidence so far, in the order it was given."""
         return tuple(self._evidence)
-
-    # -- the evidence-aware option's Belief (modularhil.evidence_aware) ----------------
-    def update(self, item: Evidence) -> None:
-        raise NotImplementedError
 
     def observe(self, evidence: Evidence) -> None:
         """Condition on an answer or an execution outcome (:meth:`update`)."""
@@ -643,16 +639,34 @@ class PackedBelief:
         """P(executing now succeeds | evidence), with the answers now in effect."""
         return float(self.success_probability())
 
+    def confidence(self) -> FloatArray:
+        """Posterior P(module i correct | evidence): the posterior confidence."""
+        return 1.0 - self.fault_probability()
+
+
+class PackedBelief(BeliefRecord):
+    """A weighted set of fault vectors stored as bit rows, replayed with known answer
+    values (the common part of :class:`ExactBelief` and :class:`SampledBelief`).
+
+    Subclasses set ``world``, ``_notz`` (row i: vectors with module i correct),
+    ``_full`` (all ``_width`` bits set) and ``_evidence``, and implement
+    :meth:`_weights` and :meth:`fault_probability`.
+    """
+
+    _notz: list[int]
+    _full: int
+    _width: int
+
+    def _weights(self) -> FloatArray:
+        """Posterior weight of every stored vector (summing to 1)."""
+        raise NotImplementedError
+
     @property
     def current_cache(self) -> dict[int, bool]:
         """The answers in effect after the last evidence item (none before any)."""
         if not self._evidence:
             return {}
         return cache_after(self.world.graph, self._evidence[-1])
-
-    def confidence(self) -> FloatArray:
-        """Posterior P(module i correct | evidence): the posterior confidence."""
-        return 1.0 - self.fault_probability()
 
     def _resolve_cache(self, cache: Mapping[int, bool] | None) -> dict[int, bool]:
         c = self.current_cache if cache is None else _check_cache(cache, "cache")

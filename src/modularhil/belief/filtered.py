@@ -30,6 +30,7 @@ import numpy as np
 import numpy.typing as npt
 
 from modularhil.belief.evidence import (
+    BeliefRecord,
     Evidence,
     Executed,
     FloatArray,
@@ -40,9 +41,7 @@ from modularhil.belief.evidence import (
     rows_to_bool,
 )
 from modularhil.belief.exact import enumerate_faults
-from modularhil.belief.posterior import posterior_view
 from modularhil.graph import OBSERVATION_MODELS, ModuleGraph, gate_value
-from modularhil.view import SelectionView
 
 
 @dataclass(frozen=True, slots=True)
@@ -56,7 +55,7 @@ class Branch:
     belief: FilteredBelief
 
 
-class FilteredBelief:
+class FilteredBelief(BeliefRecord):
     """P(fault vector, latent answer values | evidence) by enumeration, for either
     observation model.
 
@@ -123,15 +122,6 @@ class FilteredBelief:
         new._out = list(self._out)
         new._evidence = list(self._evidence)
         return new
-
-    @property
-    def graph(self) -> ModuleGraph:
-        return self.world.graph
-
-    @property
-    def evidence(self) -> tuple[Evidence, ...]:
-        """The evidence so far, in the order it was given."""
-        return tuple(self._evidence)
 
     @property
     def cached(self) -> tuple[int, ...]:
@@ -308,10 +298,6 @@ class FilteredBelief:
             "world model and the earlier evidence"
         )
 
-    def observe(self, evidence: Evidence) -> None:
-        """Condition on an answer or an execution outcome (:meth:`update`)."""
-        self.update(evidence)
-
     # ---- what could happen next (the exact planner branches on these) --------------------
     def answer_branches(self, m: int) -> list[Branch]:
         """Every observation asking ``m`` now could give, with its probability (> 0) and
@@ -352,10 +338,6 @@ class FilteredBelief:
             p[self.free] = self._fault_bits.astype(np.float64) @ self._weights()
         return np.clip(p, 0.0, 1.0)
 
-    def confidence(self) -> FloatArray:
-        """Posterior P(module i correct | evidence)."""
-        return 1.0 - self.fault_probability()
-
     def output_probability(self) -> FloatArray:
         """Posterior P(module i's output now is True, i.e. right for the task)."""
         return np.array([self._mass(r) for r in self._out])
@@ -376,9 +358,6 @@ class FilteredBelief:
             raise ValueError("FilteredBelief knows only the answers in effect now")
         return self._mass(self._out[self.world.leaf])
 
-    def success_now(self) -> float:
-        return self.success_probability()
-
     def success_if_asked(self, module: int, cache: Mapping[int, bool] | None = None) -> float:
         """P(an execution right after asking ``module`` succeeds), before the answer:
         exact, a flipped answer counted with its own value."""
@@ -397,7 +376,3 @@ class FilteredBelief:
             child._apply_answer(module, answer, self._alive, 1.0, w)
             total += weight * child.success_probability()
         return float(min(1.0, max(0.0, total)))
-
-    def view(self, view: SelectionView) -> SelectionView:
-        """:func:`~modularhil.belief.posterior.posterior_view` of ``view``."""
-        return posterior_view(view, self)

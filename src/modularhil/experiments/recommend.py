@@ -46,9 +46,7 @@ def planner_fits(world: WorldSetting) -> bool:
     """Whether the exact planner plays ``world``: its belief is exact (at most 14
     uncertain modules) and N is small enough for seconds per trial."""
     k = min(world.low, world.modules - 1)
-    uncertain = (world.modules - 1 - k) * (0.0 < world.c_high < 1.0) + k * (
-        0.0 < world.c_low < 1.0
-    )
+    uncertain = (world.modules - 1 - k) * (0.0 < world.c_high < 1.0) + k * (0.0 < world.c_low < 1.0)
     return world.modules <= PLANNER_MAX_N and uncertain <= 14
 
 
