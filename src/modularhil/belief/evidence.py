@@ -735,5 +735,5 @@ class PackedBelief(BeliefRecord):
         probability instead.
         """
         c = self._resolve_cache(cache)
-        p = self.output_probability(c)
-        return {m: float(p[m]) for m in sorted(c)}
+        # a cached module outputs its answer in every vector: read it, no forward pass
+        return {m: 1.0 if c[m] else 0.0 for m in sorted(c)}
