@@ -71,10 +71,14 @@ def random_world(n: int, high: float, low: float, expert: float, k: int) -> Modu
     return sample_trial(WorldSetting(n, "all-and", high, low, 3, 0.32, 0.0, expert), 7, k).graph
 
 
-def groups(quick: bool, worlds: int) -> list[tuple[str, int, float, float, float, list]]:
+def groups(
+    quick: bool, worlds: int, experts: str = "both"
+) -> list[tuple[str, int, float, float, float, list]]:
     out = []
     sure = [(8, 1.0)] if not quick else [(5, 1.0)]
     noisy = [(5, 0.8)] if not quick else []
+    sure = sure if experts in ("both", "sure") else []
+    noisy = noisy if experts in ("both", "noisy") else []
     for n, ce in sure + noisy:
         confs = ((0.8, 0.3), (0.7, 0.4)) if ce == 1.0 else ((0.8, 0.3),)
         for kind, make in (("chain", chain_world), ("random", random_world)):
@@ -141,6 +145,12 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="N = 5 worlds, a sure expert only")
     ap.add_argument("--skip-small", action="store_true", help="only the --large table")
+    ap.add_argument(
+        "--experts",
+        choices=("both", "sure", "noisy"),
+        default="both",
+        help="which small-world groups: a sure expert (N = 8), a noisy one (N = 5), both",
+    )
     ap.add_argument("--worlds", type=int, default=3, help="worlds per group (default 3)")
     ap.add_argument("--csv", type=Path, help="also write the table here")
     ap.add_argument(
@@ -156,7 +166,9 @@ def main() -> int:
         f"python {platform.python_version()}"
     )
     rows: list[dict[str, object]] = []
-    for kind, n, hi, lo, ce, base in [] if args.skip_small else groups(args.quick, args.worlds):
+    for kind, n, hi, lo, ce, base in (
+        [] if args.skip_small else groups(args.quick, args.worlds, args.experts)
+    ):
         horizon = horizon_for(WorldSetting(n))
         for obs in OBSERVATIONS:
             ws = [g.replace(observations=obs) for g in base]
@@ -179,7 +191,12 @@ def main() -> int:
                 tc = sum(m["task_cost"] for m in ms) / len(ms)
                 qc = sum(m["query_cost"] for m in ms) / len(ms)
                 fa = sum(m["failed_attempts"] for m in ms) / len(ms)
-                opt = optimum_at(planners, tc + 1e-12)
+                try:
+                    opt = optimum_at(planners, tc + 1e-12)
+                    below = False
+                except ValueError:  # the method's noisy estimate is below the optimum's
+                    opt = optimum_at(planners, 1.0, low=1000.0, high=1000.0)  # least TC
+                    below = True
                 gap = qc / opt.query_cost - 1.0 if opt.query_cost > 0 else float(qc > 0)
                 rows.append(
                     {
@@ -197,6 +214,7 @@ def main() -> int:
                         "optimum_task_cost": opt.task_cost,
                         "optimum_failed_attempts": opt.failed_attempts,
                         "gap": gap,
+                        "optimum_tc_above_method": below,
                     }
                 )
             took = time.perf_counter() - tic
@@ -211,6 +229,12 @@ def main() -> int:
                     f"{r['method']:28} {r['task_cost']:6.3f} {r['query_cost']:6.3f} "
                     f"{r['failed_attempts']:5.2f} {r['optimum_query_cost']:7.3f} "
                     f"{100 * r['gap']:6.1f}%"
+                    + (
+                        f"  (optimum's least Task Cost {r['optimum_task_cost']:.4f} is above "
+                        "this noisy estimate)"
+                        if r["optimum_tc_above_method"]
+                        else ""
+                    )
                 )
     gaps = [float(r["gap"]) for r in rows if str(r["method"]).startswith("planner")]
     if gaps:
