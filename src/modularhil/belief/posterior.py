@@ -39,7 +39,16 @@ def posterior_view(
     ``answered="validity"`` uses it as is; ``"expert"`` multiplies it by the expert
     confidence (the paper's number for answered modules, zeroed for answers known to
     be wrong). An answered module the belief's current cache does not hold keeps the
-    view's confidence. Costs, gates, ``asked`` and ``t`` are copied unchanged.
+    view's confidence.
+
+    Except where the expert is sure (c_expert = 1): such a module counts as certain. Its
+    expert repeats the answer while the module's inputs stay as they are, and an
+    answer above drops this one, so asking it again cannot fix it; the doubt about it
+    is the doubt about the modules upstream, which their posteriors carry. (Counted at
+    its validity instead, GraphQuery and QUC-WA asked it again and again -- a query
+    edge cheaper than its uncertainty -- until the horizon.)
+
+    Costs, gates, ``asked`` and ``t`` are copied unchanged.
     """
     if answered not in ("validity", "expert"):
         raise ValueError(f"answered must be 'validity' or 'expert', got {answered!r}")
@@ -50,7 +59,14 @@ def posterior_view(
     free = ~view.asked
     conf[free] = post[free]
     for m, v in belief.answer_validity().items():
-        if view.asked[m]:
+        if not view.asked[m]:
+            continue
+        if view.expert_confidence[m] >= 1.0:
+            # A sure expert repeats its answer while the module's inputs stay as they
+            # are (and an answer above drops this one), so asking again cannot fix it:
+            # its doubt belongs to the modules upstream, which carry it in the posterior.
+            conf[m] = 1.0
+        else:
             conf[m] = v if answered == "validity" else v * float(view.expert_confidence[m])
     return SelectionView(
         view.names,
