@@ -50,15 +50,9 @@ Particle = tuple[tuple[bool, ...], dict[int, bool], float]
 
 
 class Expectimin:
-    """The optimal objective E[Query Cost] + w * E[Task Cost] by plain recursion.
+    """The optimal objective E[Query Cost] + w * E[Task Cost] by plain recursion."""
 
-    ``sure_failures`` False forbids executing when every possible world fails (the
-    planner's own restriction), to tell the cases where giving up pays.
-    """
-
-    def __init__(
-        self, graph: ModuleGraph, horizon: int, task_weight: float, *, sure_failures: bool = True
-    ) -> None:
+    def __init__(self, graph: ModuleGraph, horizon: int, task_weight: float) -> None:
         names = list(graph.order)  # topological: every parent comes before its children
         index = {name: i for i, name in enumerate(names)}
         mods = [graph.module(name) for name in names]
@@ -86,7 +80,6 @@ class Expectimin:
         self.horizon = horizon
         self.w = task_weight
         self.reveal = graph.observations == "answers-reveal-inputs"
-        self.sure_failures = sure_failures
         self.root: list[Particle] = []
         for ok in product((True, False), repeat=self.n):
             p = math.prod(
@@ -121,8 +114,7 @@ class Expectimin:
         if not failing:
             return 0.0  # executing now succeeds surely; no value is below 0
         options = []
-        if self.sure_failures or len(failing) < len(particles):
-            options.append(self._value(failing, t + 1))  # execute: successes end at cost 0
+        options.append(self._value(failing, t + 1))  # execute: successes end at cost 0
         for m in range(self.n):
             seen: dict[object, list[Particle]] = {}
             for ok, cache, p in particles:

@@ -201,14 +201,12 @@ def simulate(
     from modularhil.sim.engine import HistoryWorkload, run_trials
     from modularhil.sim.evidence_episode import EXACT_UP_TO, planner_for
 
-    if (planned or observations == "changed-only") and k_low < modules - 1:
-        uncertain = (modules - 1 - k_low) * (0.0 < high < 1.0) + k_low * (0.0 < lo < 1.0)
-        if uncertain > EXACT_UP_TO:
-            raise fail(
-                f"{'the planner' if planned else '--observations changed-only'} needs the "
-                f"exact belief: at most {EXACT_UP_TO} modules with confidence strictly "
-                f"between 0 and 1, this setting has {uncertain}"
-            )
+    if (planned or observations == "changed-only") and world.uncertain > EXACT_UP_TO:
+        raise fail(
+            f"{'the planner' if planned else '--observations changed-only'} needs the "
+            f"exact belief: at most {EXACT_UP_TO} modules with confidence strictly "
+            f"between 0 and 1, this setting has {world.uncertain}"
+        )
     policy = planner_for(method) if planned else None
     schedule = HistoryWorkload() if workload == "history" else None
     tic = time.perf_counter()

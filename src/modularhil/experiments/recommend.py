@@ -20,6 +20,7 @@ from modularhil.experiments.cells import play_world
 from modularhil.experiments.grids import ALGORITHM_NAMES, SELECTOR_NAMES
 from modularhil.graph import Gate, ModuleGraph
 from modularhil.method import Method
+from modularhil.sim.evidence_episode import EXACT_UP_TO
 from modularhil.sim.generator import WorldSetting
 
 DEFAULT_ORDER = ("task_cost", "total_timesteps", "query_cost", "failed_attempts")
@@ -45,9 +46,7 @@ PLANNER_MAX_N = 8
 def planner_fits(world: WorldSetting) -> bool:
     """Whether the exact planner plays ``world``: its belief is exact (at most 14
     uncertain modules) and N is small enough for seconds per trial."""
-    k = min(world.low, world.modules - 1)
-    uncertain = (world.modules - 1 - k) * (0.0 < world.c_high < 1.0) + k * (0.0 < world.c_low < 1.0)
-    return world.modules <= PLANNER_MAX_N and uncertain <= 14
+    return world.modules <= PLANNER_MAX_N and world.uncertain <= EXACT_UP_TO
 
 
 def candidates(beyond: bool = False, world: WorldSetting | None = None) -> list[Method]:

@@ -122,7 +122,6 @@ class ExactPlanner:
         self._memo: dict[tuple[object, ...], PlanValue] = {}  # keyed by (t, belief)
         self._free: dict[tuple[object, ...], PlanValue] = {}  # no horizon, keyed by belief
         self._acyclic = all(self._sure)
-        self.visits = 0
         if lookahead is not None and lookahead < 1:
             raise ValueError(f"lookahead must be >= 1 (or None: exact), got {lookahead}")
         self.lookahead = lookahead
@@ -236,7 +235,6 @@ class ExactPlanner:
             # or than doing later's best now (the same belief, with more time).
             best = PlanValue(self.task_weight, 0.0, 1.0, 0.0, None, 0, True, 1.0, 0.0)
         here = belief.key()
-        self.visits += 1
         options = []
         cached = set(belief.cached)
         for m, q in enumerate(self.costs):

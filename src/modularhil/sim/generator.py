@@ -64,6 +64,13 @@ class WorldSetting:
         if not 0.0 <= self.beta <= 1.0:
             raise ValueError(f"beta must be in [0, 1], got {self.beta!r}")
 
+    @property
+    def uncertain(self) -> int:
+        """Modules whose confidence is strictly between 0 and 1 (what an exact belief
+        enumerates); the low ones are clamped to N - 1, as the trials draw them."""
+        k = min(self.low, self.modules - 1)
+        return (self.modules - 1 - k) * (0.0 < self.c_high < 1.0) + k * (0.0 < self.c_low < 1.0)
+
     @cached_property
     def digest(self) -> tuple[int, ...]:
         """A stable 128-bit digest of the setting, as four 32-bit words."""
