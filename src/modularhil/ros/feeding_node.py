@@ -495,6 +495,7 @@ class BridgedInterface:
         self.fallback_broker = getattr(fallback, "broker", None)
         self.asking: tuple[str, str] | None = None  # (item id, "broker" | "signal")
         self.pending: dict[str, Any] | None = None
+        self.raised = False  # the pending answer was raised in the main thread
         answers.deliver = self._deliver
         signal.signal(signal.SIGUSR1, self._interrupted)
 
@@ -523,9 +524,16 @@ class BridgedInterface:
         """Signal the main thread until it has taken the pending answer. To the main
         thread itself (a process-directed signal may land on another thread and leave
         the main one blocked in its read), and again if a signal was spent before the
-        read began."""
+        read began. An answer raised but not taken within a second was swallowed by
+        code between the handler and :meth:`_ask` (a library's ``except Exception``):
+        it is raised again."""
         main = threading.main_thread().ident or 0
+        raised_at: float | None = None
         while self.pending is not None and self.asking is not None and self.asking[0] == item:
+            if self.raised:
+                raised_at = raised_at or time.monotonic()
+                if time.monotonic() - raised_at > 1.0:
+                    self.raised, raised_at = False, None
             signal.pthread_kill(main, signal.SIGUSR1)
             time.sleep(0.25)
 
@@ -546,9 +554,12 @@ class BridgedInterface:
             time.sleep(0.02)
 
     def _interrupted(self, signum: int, frame: Any) -> None:
-        if self.asking is not None and self.pending is not None:
-            parsed, self.pending = self.pending, None
-            raise _TopicAnswered(parsed)
+        """Raise the pending answer in the main thread, once (the answer stays pending
+        until :meth:`_ask` has taken it, so a swallowed raise is not a lost answer)."""
+        pending = self.pending
+        if self.asking is not None and pending is not None and not self.raised:
+            self.raised = True
+            raise _TopicAnswered(pending)
 
     def _ask(
         self,
@@ -557,16 +568,31 @@ class BridgedInterface:
         pose: Callable[[], None],
         ask: Callable[[], dict[str, Any]],
     ) -> dict[str, Any]:
-        self.pending = None
+        self.pending, self.raised = None, False
         self.asking = (item, route)  # before the question is out: its answer may be quick
+        held = {signal.SIGUSR1}
+        topic: dict[str, Any] | None = None
         try:
+            # The handler raises only inside the interface's wait: posing goes through
+            # rospy, whose publish swallows exceptions and drops the subscriber's
+            # connection (the person would never see the next question).
+            signal.pthread_sigmask(signal.SIG_BLOCK, held)
             pose()
-            got = ask()
-        except _TopicAnswered as e:
-            got = e.parsed
-            self.inner.status("thinking", f"Answered on {ANSWER_TOPIC}: thank you!")
+            try:
+                signal.pthread_sigmask(signal.SIG_UNBLOCK, held)
+                got = ask()
+            except _TopicAnswered as e:
+                topic = e.parsed
+            finally:
+                signal.pthread_sigmask(signal.SIG_BLOCK, held)
+        except _TopicAnswered as e:  # delivered between the wait and the block above
+            topic = e.parsed
         finally:
-            self.asking = None
+            self.asking, self.pending, self.raised = None, None, False
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, held)
+        if topic is not None:
+            got = topic
+            self.inner.status("thinking", f"Answered on {ANSWER_TOPIC}: thank you!")
         self.answers.close(item, "answered")
         return dict(got)
 
