@@ -42,7 +42,8 @@ class Reproduction:
 
 
 PLANNING_TRIALS = 25
-"""Trials per world of the planner study (each trial solves the exact optimum once)."""
+"""Trials per world of the planner study (each trial solves the exact optimum once);
+fewer when ``reproduce`` is given fewer trials per setting."""
 
 
 def figure_names(only: list[str] | None) -> tuple[str, ...]:
@@ -67,14 +68,17 @@ def _beyond_rows(out: Path, trials: int, seed: int, workers: int | None) -> list
     return rows
 
 
-def _planning_rows(out: Path, seed: int, workers: int | None) -> list[dict[str, Any]]:
-    """The planner study's rows (kept in planning.parquet; reused when the seed matches)."""
+def _planning_rows(
+    out: Path, trials: int, seed: int, workers: int | None
+) -> list[dict[str, Any]]:
+    """The planner study's rows (kept in planning.parquet; reused when the trials and
+    seed match)."""
     path = out / "planning.parquet"
     meta = out / "planning.json"
-    want = {"trials": PLANNING_TRIALS, "seed": seed}
+    want = {"trials": trials, "seed": seed}
     if path.exists() and meta.exists() and json.loads(meta.read_text()) == want:
         return list(pd.read_parquet(path).to_dict("records"))
-    rows = run_planning(PLANNING_TRIALS, seed, workers or os.cpu_count() or 1)
+    rows = run_planning(trials, seed, workers or os.cpu_count() or 1)
     write_atomic_parquet(pd.DataFrame(rows), path)
     meta.write_text(json.dumps(want))
     return rows
@@ -126,10 +130,11 @@ def reproduce(
     text = build_report(summ, trials, seed, wall, list(names), timing)
     if beyond if beyond is not None else only is None:
         rows = _beyond_rows(out, trials, seed, workers)
-        planning = summarise_planning(_planning_rows(out, seed, workers))
+        planning_trials = min(PLANNING_TRIALS, trials)
+        planning = summarise_planning(_planning_rows(out, planning_trials, seed, workers))
         figures += draw_beyond(rows, out, planning)
         text = text.rstrip("\n") + "\n\n" + beyond_section(rows, trials)
-        text = text.rstrip("\n") + "\n\n" + planning_section(planning, PLANNING_TRIALS)
+        text = text.rstrip("\n") + "\n\n" + planning_section(planning, planning_trials)
     tmp = report.with_name("report.md.tmp")
     tmp.write_text(text, encoding="utf-8")
     tmp.replace(report)
