@@ -37,6 +37,9 @@ class Tablet:
             text=True,
         )
         self.base = f"http://127.0.0.1:{self.port}"
+        # one client for the whole session: a client per poll builds a TLS context each
+        # time, which made this test the suite's busiest process
+        self.http = httpx.Client(base_url=self.base, timeout=2)
         self.answered: list[str] = []
 
     def state(self, timeout=60.0):
@@ -45,7 +48,7 @@ class Tablet:
             if self.p.poll() is not None:
                 return None
             try:
-                s = httpx.get(self.base + "/api/state", timeout=2).json()
+                s = self.http.get("/api/state").json()
             except httpx.HTTPError:
                 time.sleep(0.1)
                 continue
@@ -65,7 +68,7 @@ class Tablet:
                 "serial": f["serial"],
                 "answers": {i["key"]: 3 for i in f["items"]},
             }
-            assert httpx.post(self.base + "/api/questionnaire", json=body).status_code == 200
+            assert self.http.post("/api/questionnaire", json=body).status_code == 200
             return
         raw = {
             "food": lambda: {"food": q["choices"][0]},
@@ -73,8 +76,8 @@ class Tablet:
             "skill": lambda: {"skill": "skewer"},
             "points": lambda: {"points": [1, 1, 3, 3]},
         }[q["kind"]]()
-        r = httpx.post(
-            self.base + "/api/answer",
+        r = self.http.post(
+            "/api/answer",
             json={"question_id": q["id"], "serial": q["serial"], "answer": raw},
         )
         assert r.status_code == 200, r.text
@@ -84,6 +87,7 @@ class Tablet:
         while (s := self.state()) is not None:
             self.answer(s)
         assert self.p.wait(30) == 0
+        self.http.close()
         return self.p.stdout.read()
 
 
