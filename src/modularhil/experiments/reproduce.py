@@ -68,9 +68,7 @@ def _beyond_rows(out: Path, trials: int, seed: int, workers: int | None) -> list
     return rows
 
 
-def _planning_rows(
-    out: Path, trials: int, seed: int, workers: int | None
-) -> list[dict[str, Any]]:
+def _planning_rows(out: Path, trials: int, seed: int, workers: int | None) -> list[dict[str, Any]]:
     """The planner study's rows (kept in planning.parquet; reused when the trials and
     seed match)."""
     path = out / "planning.parquet"
