@@ -80,7 +80,17 @@ def test_observation_models_change_what_the_belief_reads() -> None:
         (("--observations", "changed-only"), "needs --evidence"),
         (("--evidence", "--observations", "nope"), "unknown --observations"),
         (
-            ("--evidence", "--selector", "planner", "--modules", 20, "--confidences", "0.8,0.3"),
+            (
+                "--evidence",
+                "--selector",
+                "planner",
+                "--observations",
+                "changed-only",
+                "--modules",
+                20,
+                "--confidences",
+                "0.8,0.3",
+            ),
             "at most 14",
         ),
         (

@@ -152,6 +152,24 @@ def simulate(
             "(--selector planner only).",
         ),
     ] = 10.0,
+    rollout_samples: Annotated[
+        int | None,
+        typer.Option(
+            min=1,
+            help="Worlds sampled per decision by the rollout planner (--selector planner "
+            "beyond exact planning's reach: more than 8 uncertain modules with a sure "
+            "expert, 5 with a noisy one). Default 32.",
+        ),
+    ] = None,
+    rollout_candidates: Annotated[
+        int | None,
+        typer.Option(
+            min=0,
+            help="Unanswered modules of highest posterior fault probability the rollout "
+            "planner tries at each decision, besides executing and its base's choice. "
+            "Default 16.",
+        ),
+    ] = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Simulate one setting of the synthetic study and summarise the five metrics.
@@ -201,14 +219,18 @@ def simulate(
     from modularhil.sim.engine import HistoryWorkload, run_trials
     from modularhil.sim.evidence_episode import EXACT_UP_TO, planner_for
 
-    if (planned or observations == "changed-only") and world.uncertain > EXACT_UP_TO:
+    if observations == "changed-only" and world.uncertain > EXACT_UP_TO:
         raise fail(
-            f"{'the planner' if planned else '--observations changed-only'} needs the "
-            f"exact belief: at most {EXACT_UP_TO} modules with confidence strictly "
-            f"between 0 and 1, this setting has {world.uncertain}"
+            "--observations changed-only needs the exact belief (the planner too): "
+            f"at most {EXACT_UP_TO} modules with confidence strictly between 0 and 1, "
+            f"this setting has {world.uncertain}"
         )
-    policy = planner_for(method) if planned else None
     schedule = HistoryWorkload() if workload == "history" else None
+    policy = (
+        planner_for(method, world, schedule, rollout_samples, seed, rollout_candidates)
+        if planned
+        else None
+    )
     tic = time.perf_counter()
     parts: list[dict[str, Any]] = []
     with progress_bar() as bar:
@@ -247,6 +269,13 @@ def simulate(
         setting["algorithm_ignored"] = (
             f"--algorithm {algorithm} is ignored: the planner decides whether to ask"
         )
+        from modularhil.planning import RolloutPolicy
+
+        if isinstance(policy, RolloutPolicy):
+            setting["planner"] = "rollout"
+            setting["rollout"] = policy.describe()
+        else:
+            setting["planner"] = "exact"
     if as_json:
         typer.echo(json.dumps({"setting": setting, "metrics": stats, "trials": trials}, indent=2))
         return

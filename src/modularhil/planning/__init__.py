@@ -1,5 +1,9 @@
 """Planning recovery: policies that decide which module to ask and whether, by looking ahead
-over the belief (beyond the paper). A shared layer beside :mod:`modularhil.belief`."""
+over the belief (beyond the paper). A shared layer beside :mod:`modularhil.belief`.
+
+:class:`ExactPlanner` / :class:`PlannerPolicy`: the exact optimum on small worlds;
+:class:`RolloutPolicy`: a one-step lookahead over a cheap base policy, estimated on
+sampled worlds, for any size."""
 
 from __future__ import annotations
 
@@ -11,6 +15,7 @@ from modularhil.planning.exact import (
     optimum_at,
 )
 from modularhil.planning.policy import PlannerPolicy
+from modularhil.planning.rollout import RolloutDecision, RolloutPolicy
 
 __all__ = [
     "ExactPlanner",
@@ -18,5 +23,7 @@ __all__ = [
     "PlanValue",
     "PlannerPolicy",
     "PlanningTooLarge",
+    "RolloutDecision",
+    "RolloutPolicy",
     "optimum_at",
 ]

@@ -73,7 +73,8 @@ def play_trials(
     its own selector and algorithm time, from playing it alone
     (:func:`~modularhil.sim.decision_time.timed_episode`); the batched path checks that
     this replay played the same episode. ``policy`` (a planner): every decision is
-    its own, on the forward-filtered belief (``selector`` and ``algorithm`` unused);
+    its own, on the belief :func:`~modularhil.sim.evidence_episode.play_planned`
+    gives it (``selector`` and ``algorithm`` unused);
     ``observations``: what an evidence-aware belief reads (default: the graph's)."""
     if policy is not None:
         return [play_planned(lt, policy, horizon, workload, observations) for lt in trials]

@@ -21,15 +21,19 @@ With the option off, nothing here runs and the paper's behaviour is unchanged.
 
 from __future__ import annotations
 
+from typing import overload
+
 from modularhil.belief import ExactBelief, SampledBelief
 from modularhil.belief.filtered import FilteredBelief
 from modularhil.driver import Outcome, RecoveryPolicy, drive, drive_policy
 from modularhil.evidence_aware import EvidenceAware
 from modularhil.method import Method
-from modularhil.planning import PlannerPolicy
+from modularhil.planning import PlannerPolicy, RolloutPolicy
+from modularhil.planning.rollout import ROLLOUT_CANDIDATES, ROLLOUT_SAMPLES
 from modularhil.querying import KnownFailureGuard, QueryingAlgorithm
 from modularhil.selectors.base import ModuleSelector
 from modularhil.sim.episode import HistoryWorkload, LogicEpisode, LogicTrial
+from modularhil.sim.generator import WorldSetting
 
 __all__ = [
     "EvidenceEpisode",
@@ -42,6 +46,10 @@ __all__ = [
 
 EXACT_UP_TO = 14
 """Enumerate fault vectors while at most this many modules are uncertain."""
+
+PLAN_EXACTLY_UP_TO = {True: 8, False: 5}
+"""The exact planner's reach in uncertain modules, by whether the expert is sure (a
+few seconds per trial at most); beyond, :func:`planner_for` picks the rollout."""
 
 
 def gate_belief(
@@ -109,10 +117,54 @@ def play_evidence(
     return drive(ep, selector, ep.guard(algorithm), horizon)
 
 
-def planner_for(method: Method) -> PlannerPolicy:
-    """The planner a method names (:data:`~modularhil.method.PLANNER`): exact planning
-    with its task weight, re-read at every decision."""
-    return PlannerPolicy(method.task_weight, lookahead=None)
+@overload
+def planner_for(
+    method: Method,
+    world: None = None,
+    workload: HistoryWorkload | None = None,
+    samples: int | None = None,
+    seed: int = 0,
+    candidates: int | None = None,
+) -> PlannerPolicy: ...
+
+
+@overload
+def planner_for(
+    method: Method,
+    world: WorldSetting,
+    workload: HistoryWorkload | None = None,
+    samples: int | None = None,
+    seed: int = 0,
+    candidates: int | None = None,
+) -> PlannerPolicy | RolloutPolicy: ...
+
+
+def planner_for(
+    method: Method,
+    world: WorldSetting | None = None,
+    workload: HistoryWorkload | None = None,
+    samples: int | None = None,
+    seed: int = 0,
+    candidates: int | None = None,
+) -> PlannerPolicy | RolloutPolicy:
+    """The planner a method names (:data:`~modularhil.method.PLANNER`) for ``world``.
+
+    Exact planning (:class:`~modularhil.planning.PlannerPolicy`) while it is
+    tractable -- at most :data:`PLAN_EXACTLY_UP_TO` uncertain modules, or ``world``
+    None -- else the rollout over TopoQuery + Query-then-Execute
+    (:class:`~modularhil.planning.RolloutPolicy`: ``samples`` worlds and
+    ``candidates`` modules per decision, None for its defaults; seeded by ``seed``;
+    ``workload``: the costs it must foresee).
+    """
+    if world is None or world.uncertain <= PLAN_EXACTLY_UP_TO[world.expert >= 1.0]:
+        return PlannerPolicy(method.task_weight, lookahead=None)
+    return RolloutPolicy(
+        method.task_weight,
+        samples=ROLLOUT_SAMPLES if samples is None else samples,
+        candidates=ROLLOUT_CANDIDATES if candidates is None else candidates,
+        seed=seed,
+        workload=workload,
+    )
 
 
 def play_planned(
@@ -122,7 +174,10 @@ def play_planned(
     workload: HistoryWorkload | None = None,
     observations: str | None = None,
 ) -> Outcome:
-    """One episode decided by a planner (:class:`~modularhil.planning.PlannerPolicy`),
-    which reads the forward-filtered belief from the view."""
-    ep = EvidenceEpisode(trial, workload, observations=observations, filtered=True)
+    """One episode decided by a planner: the exact one
+    (:class:`~modularhil.planning.PlannerPolicy`) reads the forward-filtered belief;
+    the rollout (:class:`~modularhil.planning.RolloutPolicy`) the ordinary one
+    (particles beyond :data:`EXACT_UP_TO` uncertain modules)."""
+    filtered = not isinstance(policy, RolloutPolicy)
+    ep = EvidenceEpisode(trial, workload, observations=observations, filtered=filtered)
     return drive_policy(ep, policy, horizon)
