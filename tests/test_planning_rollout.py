@@ -201,8 +201,8 @@ def test_the_rollout_foresees_a_workload() -> None:
 def test_planner_for_keeps_exact_where_tractable() -> None:
     m = Method("planner", evidence=True, task_weight=5.0)
     assert isinstance(planner_for(m), PlannerPolicy)
-    assert isinstance(planner_for(m, WorldSetting(8, "all-and", 0.7, 0.4)), PlannerPolicy)
-    big = planner_for(m, WorldSetting(10, "all-and", 0.7, 0.4), samples=8)
+    assert isinstance(planner_for(m, WorldSetting(10, "all-and", 0.7, 0.4)), PlannerPolicy)
+    big = planner_for(m, WorldSetting(12, "all-and", 0.7, 0.4), samples=8)
     assert isinstance(big, RolloutPolicy) and big.samples == 8 and big.task_weight == 5.0
     noisy = WorldSetting(7, "all-and", 0.7, 0.4, 3, 0.32, 0.0, 0.8)
     assert isinstance(planner_for(m, noisy), RolloutPolicy)

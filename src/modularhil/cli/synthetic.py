@@ -157,7 +157,7 @@ def simulate(
         typer.Option(
             min=1,
             help="Worlds sampled per decision by the rollout planner (--selector planner "
-            "beyond exact planning's reach: more than 8 uncertain modules with a sure "
+            "beyond exact planning's reach: more than 10 uncertain modules with a sure "
             "expert, 5 with a noisy one). Default 32.",
         ),
     ] = None,

@@ -47,9 +47,10 @@ __all__ = [
 EXACT_UP_TO = 14
 """Enumerate fault vectors while at most this many modules are uncertain."""
 
-PLAN_EXACTLY_UP_TO = {True: 8, False: 5}
-"""The exact planner's reach in uncertain modules, by whether the expert is sure (a
-few seconds per trial at most); beyond, :func:`planner_for` picks the rollout."""
+PLAN_EXACTLY_UP_TO = {True: 10, False: 5}
+"""The exact planner's reach in uncertain modules, by whether the expert is sure
+(N = 10 with a sure expert: 2-8 s per graph, the issue's range for exact planning;
+N = 6 with c_expert 0.8: 10-13 s); beyond, :func:`planner_for` picks the rollout."""
 
 
 def gate_belief(
