@@ -282,3 +282,20 @@ def test_a_view_without_a_sampleable_belief_is_refused() -> None:
         RolloutPolicy().next_query(RoundState(0, 0), view)
     with pytest.raises(ValueError, match="rollout base"):
         RolloutPolicy(base="nope")
+
+
+def test_a_price_on_failed_attempts_enters_the_value_and_the_cli() -> None:
+    from modularhil.planning.rollout import RolloutTotals
+
+    tot = RolloutTotals(worlds=4, query_cost=2.0, failures=1, failed_attempts=6, timesteps=20)
+    assert tot.value(10.0) == pytest.approx((2.0 + 10.0) / 4)
+    assert tot.value(10.0, 0.5) == pytest.approx((2.0 + 10.0 + 3.0) / 4)
+    with pytest.raises(ValueError, match="attempt_weight"):
+        RolloutPolicy(attempt_weight=-1.0)
+    base = ["simulate", "--evidence", "--selector", "planner", "--trials", "2", "--json"]
+    big = ["--modules", "25", "--confidences", "0.8,0.3", "--expert", "0.8"]
+    r = runner.invoke(app, [*base, *big, "--rollout-samples", "8", "--attempt-weight", "1"])
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.output)["setting"]["rollout"]["attempt_weight"] == 1.0
+    exact = runner.invoke(app, [*base, "--modules", "5", "--attempt-weight", "1"])
+    assert exact.exit_code != 0 and "rollout planner only" in exact.output

@@ -170,6 +170,14 @@ def simulate(
             "Default 16.",
         ),
     ] = None,
+    attempt_weight: Annotated[
+        float,
+        typer.Option(
+            min=0.0,
+            help="The rollout planner's price of each failed attempt, in query-cost units "
+            "(0: executions are free tests; the exact planner has no such price).",
+        ),
+    ] = 0.0,
     as_json: JsonOpt = False,
 ) -> None:
     """Simulate one setting of the synthetic study and summarise the five metrics.
@@ -216,6 +224,7 @@ def simulate(
         sel, alg = (None, None) if planned else method.build()
     except ValueError as e:
         raise fail(str(e)) from None
+    from modularhil.planning import RolloutPolicy
     from modularhil.sim.engine import HistoryWorkload, run_trials
     from modularhil.sim.evidence_episode import EXACT_UP_TO, planner_for
 
@@ -227,10 +236,17 @@ def simulate(
         )
     schedule = HistoryWorkload() if workload == "history" else None
     policy = (
-        planner_for(method, world, schedule, rollout_samples, seed, rollout_candidates)
+        planner_for(
+            method, world, schedule, rollout_samples, seed, rollout_candidates, attempt_weight
+        )
         if planned
         else None
     )
+    if attempt_weight and not isinstance(policy, RolloutPolicy):
+        raise fail(
+            "--attempt-weight prices failed attempts in the rollout planner only "
+            "(--selector planner beyond exact planning's reach)"
+        )
     tic = time.perf_counter()
     parts: list[dict[str, Any]] = []
     with progress_bar() as bar:
@@ -269,8 +285,6 @@ def simulate(
         setting["algorithm_ignored"] = (
             f"--algorithm {algorithm} is ignored: the planner decides whether to ask"
         )
-        from modularhil.planning import RolloutPolicy
-
         if isinstance(policy, RolloutPolicy):
             setting["planner"] = "rollout"
             setting["rollout"] = policy.describe()

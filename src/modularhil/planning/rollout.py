@@ -145,9 +145,11 @@ class RolloutTotals:
     failed_attempts: int
     timesteps: int
 
-    def value(self, task_weight: float) -> float:
-        """Mean Query Cost + task_weight x Task Cost over the worlds."""
-        return (self.query_cost + task_weight * self.failures) / self.worlds
+    def value(self, task_weight: float, attempt_weight: float = 0.0) -> float:
+        """Mean Query Cost + task_weight x Task Cost + attempt_weight x Failed
+        Attempts over the worlds."""
+        cost = self.query_cost + task_weight * self.failures
+        return (cost + attempt_weight * self.failed_attempts) / self.worlds
 
 
 @dataclass(frozen=True, slots=True)
@@ -401,7 +403,9 @@ class BaseActions:
 class RolloutPolicy:
     """Rollout over a base policy (:data:`BASES`) with ``samples`` sampled worlds.
 
-    ``task_weight``: the price of a failed task in query-cost units; ``candidates``:
+    ``task_weight``: the price of a failed task in query-cost units;
+    ``attempt_weight``: the price of each failed attempt (0: executions are free
+    tests, and the rollout spends many of them); ``candidates``:
     how many unanswered modules of highest posterior fault probability are tried
     besides "execute now" and the base's choice; ``horizon``: the episode's T
     (default 2N, N counting the state, as in the synthetic study);
@@ -424,13 +428,17 @@ class RolloutPolicy:
         horizon: int | None = None,
         max_executions: int | None = None,
         workload: CostSchedule | None = None,
+        attempt_weight: float = 0.0,
     ) -> None:
         if not task_weight >= 0:
             raise ValueError(f"task_weight must be >= 0, got {task_weight}")
+        if not 0 <= attempt_weight < float("inf"):
+            raise ValueError(f"attempt_weight must be a finite number >= 0, got {attempt_weight}")
         if samples < 1 or candidates < 0:
             raise ValueError("samples must be >= 1 and candidates >= 0")
         base_policy(base)  # validates the name
         self.task_weight = float(task_weight)
+        self.attempt_weight = float(attempt_weight)
         self.base = base
         self.samples = int(samples)
         self.candidates = int(candidates)
@@ -495,7 +503,7 @@ class RolloutPolicy:
             if c not in cands:
                 cands.append(c)
         totals = tuple(worlds.play(gen.actions(start, c)) for c in cands)
-        values = tuple(tot.value(self.task_weight) for tot in totals)
+        values = tuple(tot.value(self.task_weight, self.attempt_weight) for tot in totals)
         best_i = cands.index(base)
         for i, v in enumerate(values):
             if v < values[best_i] - 1e-12:
@@ -517,11 +525,13 @@ class RolloutPolicy:
             "samples": self.samples,
             "candidates": self.candidates,
             "seed": self.seed,
+            "attempt_weight": self.attempt_weight,
         }
 
     def __repr__(self) -> str:
         return (
-            f"RolloutPolicy(task_weight={self.task_weight!r}, base={self.base!r}, "
+            f"RolloutPolicy(task_weight={self.task_weight!r}, "
+            f"attempt_weight={self.attempt_weight!r}, base={self.base!r}, "
             f"samples={self.samples!r}, candidates={self.candidates!r}, seed={self.seed!r})"
         )
 

@@ -126,6 +126,7 @@ def planner_for(
     samples: int | None = None,
     seed: int = 0,
     candidates: int | None = None,
+    attempt_weight: float = 0.0,
 ) -> PlannerPolicy: ...
 
 
@@ -137,6 +138,7 @@ def planner_for(
     samples: int | None = None,
     seed: int = 0,
     candidates: int | None = None,
+    attempt_weight: float = 0.0,
 ) -> PlannerPolicy | RolloutPolicy: ...
 
 
@@ -147,6 +149,7 @@ def planner_for(
     samples: int | None = None,
     seed: int = 0,
     candidates: int | None = None,
+    attempt_weight: float = 0.0,
 ) -> PlannerPolicy | RolloutPolicy:
     """The planner a method names (:data:`~modularhil.method.PLANNER`) for ``world``.
 
@@ -155,7 +158,8 @@ def planner_for(
     None -- else the rollout over TopoQuery + Query-then-Execute
     (:class:`~modularhil.planning.RolloutPolicy`: ``samples`` worlds and
     ``candidates`` modules per decision, None for its defaults; seeded by ``seed``;
-    ``workload``: the costs it must foresee).
+    ``workload``: the costs it must foresee; ``attempt_weight``: its price of a
+    failed attempt).
     """
     if world is None or world.uncertain <= PLAN_EXACTLY_UP_TO[world.expert >= 1.0]:
         return PlannerPolicy(method.task_weight, lookahead=None)
@@ -165,6 +169,7 @@ def planner_for(
         candidates=ROLLOUT_CANDIDATES if candidates is None else candidates,
         seed=seed,
         workload=workload,
+        attempt_weight=attempt_weight,
     )
 
 
