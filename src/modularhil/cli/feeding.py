@@ -108,11 +108,21 @@ def study(
             "that needs more reads '> N').",
         ),
     ] = POWER_MAX_N,
+    workers: Annotated[
+        int | None,
+        typer.Option(
+            help="Worker processes, each playing whole participants (default: all "
+            "cores, at most one per participant; 1: serial, in this process). The "
+            "results and the session log are the same for any number.",
+        ),
+    ] = None,
     as_json: JsonOpt = False,
 ) -> None:
     """The simulated user study: objective metrics and modelled questionnaires per
     method, Wilcoxon tests, the paper's claims with verdicts, charts."""
     check_interval_rule(interval_rule)
+    if workers is not None and workers < 1:
+        raise fail(f"--workers must be >= 1, got {workers}")
     power_config = _power_options(ctx, power, participants, seed, power_replicates, power_max_n)
     need_feeding_extra()
     from modularhil.feeding.analysis.statistics import METRICS
@@ -121,6 +131,7 @@ def study(
         METHOD_LABELS,
         METHODS,
         StudyConfig,
+        default_workers,
         run_study,
         study_summary,
     )
@@ -161,6 +172,7 @@ def study(
                 log=log,
                 workdir=out_dir,
                 progress=lambda done, _t: bar.update(task, completed=done),
+                workers=workers or default_workers(config.participants),
             )
     finally:
         if log is not None:

@@ -24,9 +24,10 @@ their questionnaire through the Likert response model
 
 from __future__ import annotations
 
+import os
 import tempfile
 import zlib
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -60,6 +61,7 @@ from modularhil.feeding.plate import Plate, generate_plate
 from modularhil.feeding.world import AttemptExecutor, BiteWorld, FrameHolder, PlateWorld
 from modularhil.interfaces.sessionlog import LIKERT, SessionLog
 from modularhil.method import Method
+from modularhil.pool import run_jobs
 from modularhil.querying import QueryingAlgorithm
 from modularhil.recovery import Executor, Human, Query, RecoveryLoop, TimedAnswer
 from modularhil.selectors import ModuleSelector
@@ -418,6 +420,149 @@ def block_experience(
     )
 
 
+class StudyLog(Protocol):
+    """The writes a simulated study makes to its session log (a
+    :class:`~modularhil.interfaces.sessionlog.SessionLog`, or a :class:`_Recorder`
+    in a worker process)."""
+
+    def start_session(
+        self,
+        session: str,
+        *,
+        participant: str,
+        method: str,
+        plate: str,
+        interface: str,
+        plate_seed: int | None = None,
+        study: str | None = None,
+        heterogeneity: bool = False,
+        block: int | None = None,
+        config: Mapping[str, Any] | None = None,
+    ) -> None: ...
+
+    def event(self, session: str, bite: int, event: Event) -> None: ...
+
+    def bite_outcome(self, session: str, outcome: Mapping[str, Any]) -> None: ...
+
+    def end_session(self, session: str, status: str = "completed") -> None: ...
+
+    def questionnaire(
+        self,
+        participant: str,
+        method: str,
+        scores: Mapping[str, int | None],
+        study: str | None = None,
+        modelled: bool = False,
+    ) -> None: ...
+
+
+class _Recorder:
+    """A worker's stand-in for the session log: keeps every write, in order, so the
+    parent can make them on the real log in the serial run's order."""
+
+    def __init__(self) -> None:
+        self.writes: list[tuple[str, tuple[Any, ...], dict[str, Any]]] = []
+
+    def start_session(
+        self,
+        session: str,
+        *,
+        participant: str,
+        method: str,
+        plate: str,
+        interface: str,
+        plate_seed: int | None = None,
+        study: str | None = None,
+        heterogeneity: bool = False,
+        block: int | None = None,
+        config: Mapping[str, Any] | None = None,
+    ) -> None:
+        fields = {
+            "participant": participant,
+            "method": method,
+            "plate": plate,
+            "interface": interface,
+            "plate_seed": plate_seed,
+            "study": study,
+            "heterogeneity": heterogeneity,
+            "block": block,
+            "config": config,
+        }
+        self.writes.append(("start_session", (session,), fields))
+
+    def event(self, session: str, bite: int, event: Event) -> None:
+        self.writes.append(("event", (session, bite, event), {}))
+
+    def bite_outcome(self, session: str, outcome: Mapping[str, Any]) -> None:
+        kept = {k: v for k, v in outcome.items() if k != "record"}  # the log never reads it
+        self.writes.append(("bite_outcome", (session, kept), {}))
+
+    def end_session(self, session: str, status: str = "completed") -> None:
+        self.writes.append(("end_session", (session, status), {}))
+
+    def questionnaire(
+        self,
+        participant: str,
+        method: str,
+        scores: Mapping[str, int | None],
+        study: str | None = None,
+        modelled: bool = False,
+    ) -> None:
+        args = (participant, method, dict(scores), study, modelled)
+        self.writes.append(("questionnaire", args, {}))
+
+    def replay(self, log: SessionLog) -> None:
+        """Make the kept writes on ``log``, one transaction per plate session."""
+        i = 0
+        while i < len(self.writes):
+            j = i + 1
+            if self.writes[i][0] == "start_session":
+                while j < len(self.writes) and self.writes[j - 1][0] != "end_session":
+                    j += 1
+            with log.batch():
+                for name, args, kwargs in self.writes[i:j]:
+                    getattr(log, name)(*args, **kwargs)
+            i = j
+
+
+@dataclass
+class _Participant:
+    """What one participant's method blocks gave: their rows and blocks in the order
+    played, and (from a worker) the session-log writes they made."""
+
+    rows: list[BiteRow]
+    blocks: list[BlockExperience]
+    writes: _Recorder | None = None
+
+
+@dataclass(frozen=True)
+class _ParticipantJob:
+    """Everything a worker process needs to play one participant (picklable)."""
+
+    config: StudyConfig
+    study_id: str
+    k: int
+    profile: ParticipantProfile
+    backends: Backends
+    confidences: ModuleConfidences
+    population: ParticipantModel
+    likert: LikertModel
+    root: Path
+    logged: bool
+
+
+def default_workers(participants: int) -> int:
+    """All cores (:func:`os.cpu_count`), but no more workers than participants."""
+    return max(1, min(os.cpu_count() or 1, participants))
+
+
+def check_workers(workers: int) -> int:
+    """``workers`` when it is a usable count (>= 1), else a one-line ValueError."""
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    return workers
+
+
 def run_study(
     config: StudyConfig,
     backends: Backends,
@@ -428,69 +573,158 @@ def run_study(
     progress: Callable[[int, int], None] | None = None,
     population: ParticipantModel = DEFAULT_MODEL,
     likert: LikertModel | None = None,
+    workers: int = 1,
 ) -> StudyResult:
-    """Run the simulated study; every event goes to ``log`` as it happens, and after
-    each method block the participant's modelled questionnaire (``likert``, default
+    """Run the simulated study; every event goes to ``log``, and after each method
+    block the participant's modelled questionnaire (``likert``, default
     :class:`~modularhil.feeding.likert.LikertModel`; ``modelled=True``). Participants
     are drawn from ``population``. Feedback stores live under ``workdir`` (a
-    temporary directory if None)."""
+    temporary directory if None). ``progress(done, total)`` counts plate sessions.
+
+    ``workers`` > 1 plays whole participants in that many worker processes
+    (:func:`modularhil.pool.run_jobs`; at most one per participant): participants are
+    independent (each block has its own feedback store, each plate its own seeds),
+    so the rows, blocks and session log equal the serial run's; the parent writes
+    each participant's log in the serial order (one transaction per plate session),
+    as soon as every participant before it is written. With one worker the study
+    runs in this process and each plate session is committed when it ends."""
+    check_workers(workers)
     if confidences.rule != config.interval_rule:
         confidences = confidences.with_rule(config.interval_rule)
     profiles = sample_profiles(config.participants, config.seed, population)
     model = likert if likert is not None else LikertModel()
     result = StudyResult(config, profiles, likert=model, population=population)
-    total = config.participants * len(config.methods) * len(config.plates)
+    per_participant = len(config.methods) * len(config.plates)
+    total = config.participants * per_participant
     study_id = f"sim-seed{config.seed}{'-hetero' if config.heterogeneity else ''}"
     if config.interval_rule != "paper":
         study_id += f"-{config.interval_rule}"
-    # one memo for the whole study: every method sees the same plates
-    cached = CachedBackends(backends)
-    shared = Backends(cached, cached, cached, cached)
-    done = 0
-    embedder = CachedEmbedder(FoodEmbedder())
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(workdir) if workdir is not None else Path(tmp)
-        for k, profile in enumerate(profiles):
-            for block, method in enumerate(counterbalanced(config.methods, k)):
-                store = None
-                if config.feedback:
-                    path = root / "feedback" / f"{profile.id}-{method}.sqlite"
-                    path.parent.mkdir(parents=True, exist_ok=True)
-                    remove_database(path)
-                    store = FeedbackStore(path)
-                pipeline = BiteAcquisition(
-                    shared,
-                    confidences,
-                    heterogeneity=config.heterogeneity,
-                    feedback=store,
-                    embedder=embedder,
-                    cache=False,
-                )
-                fatigue = QuestionCount()  # one per participant x method block
-                plates = counterbalanced(config.plates, k)
-                records: list[EpisodeRecord] = []
-                try:
-                    for plate_name in plates:
-                        session = _Session(
-                            config, study_id, k, profile, block, method, plate_name, population
-                        )
-                        rows, played = session.run(pipeline, log, fatigue)
-                        result.rows += rows
-                        records += played
-                        done += 1
-                        if progress is not None:
-                            progress(done, total)
-                finally:
-                    if store is not None:
-                        store.close()
-                experience = block_experience(profile.id, method, block, plates, records)
-                result.blocks.append(experience)
-                if log is not None:
-                    (row,) = modelled_questionnaires([experience], model, seed=config.seed)
-                    log.questionnaire(
-                        profile.id, method, scores_of(row), study=study_id, modelled=True
-                    )
+        jobs = [
+            _ParticipantJob(
+                config,
+                study_id,
+                k,
+                profile,
+                backends,
+                confidences,
+                population,
+                model,
+                root,
+                log is not None,
+            )
+            for k, profile in enumerate(profiles)
+        ]
+        if min(workers, len(jobs)) <= 1:
+            # one memo for the whole study: every method sees the same plates
+            memo = _Memos(backends)
+            done = 0
+
+            def plate_done() -> None:
+                nonlocal done
+                done += 1
+                if progress is not None:
+                    progress(done, total)
+
+            for job in jobs:
+                played = _play_participant(job, memo, log, plate_done)
+                result.rows += played.rows
+                result.blocks += played.blocks
+            return result
+        results: dict[int, _Participant] = {}
+        written = 0
+        finished = 0
+
+        def arrived(k: int, played: _Participant) -> None:
+            nonlocal written, finished
+            results[k] = played
+            finished += 1
+            if progress is not None:
+                progress(finished * per_participant, total)
+            while written in results:  # the serial order: participant 0, 1, ...
+                writes = results[written].writes
+                if log is not None and writes is not None:
+                    writes.replay(log)
+                    results[written].writes = None
+                written += 1
+
+        run_jobs(_participant_job, [(job,) for job in jobs], workers, arrived)
+        for k in range(len(jobs)):
+            result.rows += results[k].rows
+            result.blocks += results[k].blocks
     return result
+
+
+class _Memos:
+    """The content memos of the models and the embedder, shared by every
+    participant one process plays."""
+
+    def __init__(self, backends: Backends) -> None:
+        cached = CachedBackends(backends)
+        self.backends = Backends(cached, cached, cached, cached)
+        self.embedder = CachedEmbedder(FoodEmbedder())
+
+
+_WORKER_MEMOS: list[_Memos] = []
+"""A worker process's memos (made by its first job)."""
+
+
+def _participant_job(job: _ParticipantJob) -> _Participant:
+    """One participant in a worker process; the session-log writes are recorded."""
+    if not _WORKER_MEMOS:
+        _WORKER_MEMOS.append(_Memos(job.backends))
+    recorder = _Recorder() if job.logged else None
+    played = _play_participant(job, _WORKER_MEMOS[0], recorder, lambda: None)
+    played.writes = recorder
+    return played
+
+
+def _play_participant(
+    job: _ParticipantJob,
+    memos: _Memos,
+    log: StudyLog | None,
+    plate_done: Callable[[], None],
+) -> _Participant:
+    """Participant ``job.k``'s method blocks in their counterbalanced order."""
+    config, k, profile = job.config, job.k, job.profile
+    out = _Participant([], [])
+    for block, method in enumerate(counterbalanced(config.methods, k)):
+        store = None
+        if config.feedback:
+            path = job.root / "feedback" / f"{profile.id}-{method}.sqlite"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            remove_database(path)
+            store = FeedbackStore(path)
+        pipeline = BiteAcquisition(
+            memos.backends,
+            job.confidences,
+            heterogeneity=config.heterogeneity,
+            feedback=store,
+            embedder=memos.embedder,
+            cache=False,
+        )
+        fatigue = QuestionCount()  # one per participant x method block
+        plates = counterbalanced(config.plates, k)
+        records: list[EpisodeRecord] = []
+        try:
+            for plate_name in plates:
+                session = _Session(
+                    config, job.study_id, k, profile, block, method, plate_name, job.population
+                )
+                rows, played = session.run(pipeline, log, fatigue)
+                out.rows += rows
+                records += played
+                plate_done()
+        finally:
+            if store is not None:
+                store.close()
+        experience = block_experience(profile.id, method, block, plates, records)
+        out.blocks.append(experience)
+        if log is not None:
+            (row,) = modelled_questionnaires([experience], job.likert, seed=config.seed)
+            log.questionnaire(profile.id, method, scores_of(row), study=job.study_id, modelled=True)
+    return out
 
 
 @dataclass(frozen=True)
@@ -514,10 +748,20 @@ class _Session:
         return bite_rng(self.config.seed, self.k, self.plate, bite, stream)
 
     def run(
-        self, pipeline: BiteAcquisition, log: SessionLog | None, fatigue: QuestionCount
+        self, pipeline: BiteAcquisition, log: StudyLog | None, fatigue: QuestionCount
     ) -> tuple[list[BiteRow], list[EpisodeRecord]]:
         """The plate's bite rows and episode records; ``fatigue`` carries on across
-        the block."""
+        the block. On a real session log the plate's writes are one transaction
+        (committed when the session ends)."""
+        batch = getattr(log, "batch", None)
+        if batch is None:
+            return self._run(pipeline, log, fatigue)
+        with batch():
+            return self._run(pipeline, log, fatigue)
+
+    def _run(
+        self, pipeline: BiteAcquisition, log: StudyLog | None, fatigue: QuestionCount
+    ) -> tuple[list[BiteRow], list[EpisodeRecord]]:
         cfg = self.config
         pseed = plate_seed(cfg.seed, self.k, self.plate)
         plate = generate_plate(self.plate, pseed, items_per_food=cfg.items_per_food)

@@ -4,7 +4,8 @@ One schema serves real sessions and simulated studies alike, so the same analysi
 reads both. A *session* is one participant doing one task (in the bite-acquisition
 study: eating one plate) with one method; its *events* are the recovery loop's
 events (each forward pass with confidences, query, answer, execution, outcome),
-written and committed as they happen, by episode (the ``bite`` column: episodes are
+written and committed as they happen (a simulated study's once per session:
+:meth:`SessionLog.batch`), by episode (the ``bite`` column: episodes are
 bites in that study; a live session also keeps each answer in *received_answers*
 the moment it arrives); *bites* hold each episode's outcome; *questionnaires* the
 four Likert answers after each method block (a simulated study's are modelled, not
@@ -23,6 +24,7 @@ already there: they were real answers or empty).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sqlite3
 import time
@@ -173,7 +175,8 @@ def open_read_only(path: str | Path) -> sqlite3.Connection:
 
 
 class SessionLog:
-    """Append-only writer/reader of the session database; each write is committed."""
+    """Append-only writer/reader of the session database; each write is committed
+    (inside :meth:`batch`: when the batch ends)."""
 
     def __init__(self, path: str | Path, timeout_s: float = 30.0) -> None:
         self.path = Path(path)
@@ -202,6 +205,24 @@ class SessionLog:
 
     def close(self) -> None:
         self.db.close()
+
+    @contextlib.contextmanager
+    def batch(self) -> Iterator[None]:
+        """The writes inside as one transaction, committed when the block ends (also
+        on an error: what was written stays). A simulated study batches each plate
+        session (thousands of events in seconds; a crash loses at most the open
+        session, which the study would replay anyway); a live session does not, so
+        every write of a person's session is committed as it happens. Nested: the
+        outermost block commits."""
+        if self.db.in_transaction:
+            yield
+            return
+        self.db.execute("BEGIN")
+        try:
+            yield
+        finally:
+            if self.db.in_transaction:
+                self.db.execute("COMMIT")
 
     def __enter__(self) -> SessionLog:
         return self

@@ -19,6 +19,7 @@ answers.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import defaultdict
 from collections.abc import Iterable, Mapping, Sequence
@@ -77,15 +78,59 @@ def paired_differences(a: Sequence[float], b: Sequence[float]) -> npt.NDArray[np
 def wilcoxon(a: Sequence[float], b: Sequence[float]) -> tuple[float | None, float | None]:
     """Two-sided Wilcoxon signed-rank test of paired samples (on
     :func:`paired_differences`); (None, None) when every difference is zero (the test
-    is undefined)."""
-    from scipy.stats import wilcoxon as _w
-
+    is undefined). scipy's test (``zero_method="wilcox"``, ``method="auto"``), with
+    its exhaustive permutation test done by :func:`_signed_rank_permutation`
+    (same statistic and p, bit for bit), and memoised on the exact differences: the
+    sensitivity analysis re-makes a study's summary for every Likert variation."""
     d = paired_differences(a, b)
     if d.size == 0 or np.all(d == 0):
         return None, None
+    return _wilcoxon_of(d.tobytes())
+
+
+PERMUTATION_MAX_N = 13
+"""scipy's ``method="auto"`` runs an exhaustive permutation test (2**n sign flips)
+for samples of at most this size with ties or zeros."""
+
+
+@functools.lru_cache(maxsize=4096)
+def _wilcoxon_of(differences: bytes) -> tuple[float | None, float | None]:
+    d = np.frombuffer(differences, dtype=np.float64)
+    nonzero = np.abs(d[d != 0])
+    ties = np.unique(nonzero).size < nonzero.size
+    if d.size <= PERMUTATION_MAX_N and (ties or nonzero.size < d.size):
+        return _signed_rank_permutation(d)
+    from scipy.stats import wilcoxon as _w
+
     res = _w(d, zero_method="wilcox")
     stat, p = float(res.statistic), float(res.pvalue)
     return stat, (None if math.isnan(p) else p)
+
+
+def _signed_rank_permutation(d: npt.NDArray[np.float64]) -> tuple[float, float]:
+    """What scipy's permutation test gives for the signed-rank statistic, without its
+    cost (it ranks each of the 2**n sign-flipped samples again, about 0.3 s at
+    n = 10): flipping signs leaves the ranks of |d| as they are, so the null
+    statistic of every flip is one product with the ranks. Ranks are averages of
+    integers (halves), so the sums are exact in any order, and the p is scipy's:
+    twice the smaller tail share (with its relative tolerance of 100 eps), at most 1.
+    Zeros are dropped from the ranking (``zero_method="wilcox"``) but, as in scipy,
+    counted among the 2**n flips."""
+    from scipy.stats import rankdata
+
+    n = d.size
+    nonzero = d != 0
+    twice = np.zeros(n, dtype=np.int64)
+    twice[nonzero] = np.rint(2 * rankdata(np.abs(d[nonzero]), method="average"))
+    positive, negative = d > 0, d < 0
+    keep = ((np.arange(2**n)[:, None] >> np.arange(n)[None, :]) & 1).astype(bool)
+    null = np.where(keep, positive, negative).astype(np.int64) @ twice / 2
+    observed = float(twice[positive].sum()) / 2
+    gamma = abs(np.finfo(np.float64).eps * 100 * observed)
+    less = np.count_nonzero(null <= observed + gamma) / 2**n
+    greater = np.count_nonzero(null >= observed - gamma) / 2**n
+    p = min(max(min(less, greater) * 2, 0.0), 1.0)
+    return min(observed, float(twice[negative].sum()) / 2), float(p)
 
 
 def summarise(

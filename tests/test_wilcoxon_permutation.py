@@ -1,0 +1,50 @@
+"""The signed-rank test's fast exhaustive permutation path gives scipy's statistic
+and p exactly (the study's summaries must not change by a bit)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.stats import wilcoxon as scipy_wilcoxon
+
+from modularhil.feeding.analysis.statistics import paired_differences, wilcoxon
+
+
+def samples(seed: int, count: int):
+    """Tie-heavy paired samples like a study's: bite fractions, Likert scores, means."""
+    rng = np.random.default_rng(seed)
+    for i in range(count):
+        n = int(rng.integers(1, 16))
+        kind = i % 3
+        if kind == 0:  # fractions of 5 bites
+            a, b = rng.integers(0, 6, n) / 5, rng.integers(0, 6, n) / 5
+        elif kind == 1:  # Likert scores
+            a, b = rng.integers(1, 6, n).astype(float), rng.integers(1, 6, n).astype(float)
+        else:  # means over 3 plates of 5 bites
+            a, b = rng.integers(0, 16, n) / 15, rng.integers(0, 16, n) / 15
+        yield a, b
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_same_statistic_and_p_as_scipy(seed):
+    compared = 0
+    for a, b in samples(seed, 150):
+        d = paired_differences(a, b)
+        if np.all(d == 0):
+            assert wilcoxon(a, b) == (None, None)
+            continue
+        res = scipy_wilcoxon(d, zero_method="wilcox")
+        p = float(res.pvalue)
+        expected = (float(res.statistic), None if math.isnan(p) else p)
+        assert wilcoxon(a, b) == expected, (a, b)  # exactly, not approximately
+        compared += 1
+    assert compared > 120
+
+
+def test_repeated_tests_are_remembered():
+    a, b = [0.2, 0.4, 0.4, 1.0, 0.6, 0.8], [0.0, 0.4, 0.2, 0.6, 0.8, 0.2]
+    first = wilcoxon(a, b)
+    assert wilcoxon(list(a), list(b)) == first
+    assert wilcoxon(b, a) == first  # the two-sided test is symmetric
