@@ -259,3 +259,21 @@ def test_the_study_is_the_same_with_the_cache_on_and_off() -> None:
     assert rows == ref_rows
     assert summary == ref_summary
     assert len(rows) > 0
+
+
+def test_a_large_array_written_in_place_gets_a_new_key():
+    """The remembered digest of a large array is used only while its bytes are those
+    hashed: write one pixel and the key is the fresh hash of the new bytes."""
+    import numpy as np
+
+    from modularhil.feeding.memo import DIGEST_MIN_BYTES, content_key
+
+    frame = np.zeros((480, 640, 3), dtype=np.uint8)
+    assert frame.nbytes >= DIGEST_MIN_BYTES
+    before = content_key(frame, "m1")
+    assert content_key(frame, "m1") == before  # remembered, same key
+    frame[10, 20, 1] = 7
+    after = content_key(frame, "m1")
+    assert after != before
+    fresh = content_key(frame.copy(), "m1")  # another object: hashed afresh
+    assert after == fresh

@@ -70,8 +70,9 @@ def _colour_rows(image: U8, ys: npt.NDArray[np.intp], xs: npt.NDArray[np.intp]) 
     w = image.shape[1]
     xn = (np.arange(w, dtype=np.float64) - w / 2) / w
     out = np.empty((w, 3))
+    picked = image[ys, xs]  # (n, 3): one gather for the three channels
     for c in range(3):
-        values = image[ys, xs, c].astype(np.float64)
+        values = picked[:, c].astype(np.float64)
         keep = values < 254.5
         count = np.bincount(xs[keep], minlength=w).astype(np.float64)
         cols = count >= 3
@@ -199,10 +200,25 @@ def _well(shape: tuple[int, int]) -> tuple[Mask, tuple[int, int, int, int]]:
     return disc, (int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1)
 
 
-def _channel_mean(img: F64) -> F64:
-    """``img.mean(axis=2)`` for integer-valued colours (the sum is exact)."""
-    out: F64 = (img[..., 0] + img[..., 1] + img[..., 2]) / 3.0
+def _channel_mean(image: U8) -> F64:
+    """``image.astype(float64).mean(axis=2)``: the channel sum is an integer (exact in
+    uint16 as in float64), so one division by 3 gives the same bits."""
+    total = image[..., 0].astype(np.uint16)
+    total += image[..., 1]
+    total += image[..., 2]
+    out: F64 = total / 3.0
     return out
+
+
+def _plate_floor(plate: F64, ye: int, xe: int) -> F64:
+    """``np.maximum(plate[:ye, :xe], 1.0)``, as one row when the map is one row
+    broadcast down the columns (the windowed map): the same values, divided
+    elementwise, without filling the whole window."""
+    if plate.ndim == 3 and plate.strides[0] == 0:
+        row: F64 = np.maximum(plate[0, :xe], 1.0)
+        return row
+    full: F64 = np.maximum(plate[:ye, :xe], 1.0)
+    return full
 
 
 def _reach(box: tuple[int, int, int, int], size: int, shape: tuple[int, ...]) -> tuple[int, int]:
@@ -221,6 +237,20 @@ def _uniform_window(top_left: F64, size: int, box: tuple[int, int, int, int]) ->
     return across[:, x0:x1]
 
 
+def _uniform_window_integers(top_left: F64, size: int, box: tuple[int, int, int, int]) -> F64:
+    """:func:`_uniform_window` for integer-valued ``top_left`` (colours).
+
+    The pass down the columns then sums integers: every running sum is exact (far
+    below 2**53), so its value at a row is the window's exact sum wherever the
+    column was started, and the pass only needs the rows the window reaches,
+    [y0 - r, ye). The pass along the rows is unchanged (from column 0)."""
+    y0, y1, x0, x1 = box
+    ya = max(0, y0 - size // 2)
+    down = ndimage.uniform_filter1d(top_left[ya:], size, axis=0)
+    across: F64 = ndimage.uniform_filter1d(down[y0 - ya : y1 - ya], size, axis=1)
+    return across[:, x0:x1]
+
+
 def _local_std_window(grey_top_left: F64, size: int, box: tuple[int, int, int, int]) -> F64:
     """``local_std(grey, size)[y0:y1, x0:x1]`` bit for bit (see :func:`_uniform_window`)."""
     mean = _uniform_window(grey_top_left, size, box)
@@ -234,7 +264,7 @@ def _well_texture(image: U8) -> F64:
     both use (the reference computes it twice)."""
     box = _well((image.shape[0], image.shape[1]))[1]
     ye, xe = _reach(box, 3, image.shape)
-    return _local_std_window(_channel_mean(image[:ye, :xe].astype(np.float64)), 3, box)
+    return _local_std_window(_channel_mean(image[:ye, :xe]), 3, box)
 
 
 def _plate_map_windowed(image: U8, texture: F64) -> F64:
@@ -323,12 +353,14 @@ def pixel_features_at(image: U8, plate: F64, mask: Mask) -> F64:
     box = (int(ys.min()), int(ys.max()) + 1, int(xs.min()), int(xs.max()) + 1)
     ye, xe = _reach(box, 5, image.shape)
     img = image[:ye, :xe].astype(np.float64)
-    rel = _uniform_window(img / np.maximum(plate[:ye, :xe], 1.0), 5, box)
-    raw = _uniform_window(img, 5, box)
-    tex = _local_std_window(_channel_mean(img), 5, box) / 32.0
+    rel = _uniform_window(img / _plate_floor(plate, ye, xe), 5, box)
+    raw = _uniform_window_integers(img, 5, box)
+    tex = _local_std_window(_channel_mean(image[:ye, :xe]), 5, box)
     sel = mask[box[0] : box[1], box[2] : box[3]]
-    raw_sel = raw[sel]
-    out: F64 = np.concatenate([rel[sel], 3.0 * chroma(raw_sel), tex[sel][:, None]], axis=1)
+    out: F64 = np.empty((ys.size, PIXEL_FEATURES))
+    out[:, 0:3] = rel[sel]
+    out[:, 3:5] = 3.0 * chroma(raw[sel])
+    out[:, 5] = tex[sel] / 32.0
     return out
 
 
@@ -358,7 +390,9 @@ def appearance_features(image: U8, mask: Mask, plate: F64) -> F64:
     mean local std), and the fraction of dark speckles."""
     sel = mask if mask.any() else np.ones(mask.shape, bool)
     img = image.astype(np.float64)
-    rel = relative_colour(image, plate)[sel]
+    picked = img[sel]
+    # relative_colour(image, plate)[sel]: the same division, at the selected pixels only
+    rel = picked / np.maximum(np.broadcast_to(plate, img.shape)[sel], 1.0)
     grey = img.mean(axis=2)
     tex = local_std(grey, 3)[sel]
     g = grey[sel]
@@ -367,7 +401,7 @@ def appearance_features(image: U8, mask: Mask, plate: F64) -> F64:
         [
             *rel.mean(axis=0),
             float(rel.std(axis=0).mean()),
-            *(3.0 * chroma(img[sel].mean(axis=0))),
+            *(3.0 * chroma(picked.mean(axis=0))),
             float(np.median(tex)) / 16.0,
             float(tex.mean()) / 16.0,
             dark,
@@ -402,8 +436,16 @@ def components(
     mask: Mask, min_pixels: int = MIN_PIXELS
 ) -> list[tuple[tuple[int, int, int, int], Mask]]:
     """Connected components of ``mask`` (8-connected) with at least ``min_pixels``:
-    each as its box (x1, y1, x2, y2), end-exclusive, and its mask inside that box."""
-    lab, n = ndimage.label(mask, structure=np.ones((3, 3), bool))
+    each as its box (x1, y1, x2, y2), end-exclusive, and its mask inside that box.
+
+    Labelled over the mask's bounding box only: no component reaches outside it, and
+    the box keeps the frame's raster order, so the components, their order and
+    their masks are the frame's."""
+    box = mask_box(mask)
+    if box is None:
+        return []
+    y0, y1, x0, x1 = box
+    lab, n = ndimage.label(mask[y0:y1, x0:x1], structure=np.ones((3, 3), bool))
     if n == 0:
         return []
     sizes = np.bincount(lab.ravel(), minlength=n + 1)
@@ -412,5 +454,14 @@ def components(
         if sl is None or sizes[i] < min_pixels:
             continue
         ys, xs = sl
-        out.append(((xs.start, ys.start, xs.stop, ys.stop), lab[sl] == i))
+        out.append(((xs.start + x0, ys.start + y0, xs.stop + x0, ys.stop + y0), lab[sl] == i))
     return out
+
+
+def mask_box(mask: Mask) -> tuple[int, int, int, int] | None:
+    """(y0, y1, x0, x1), end-exclusive, of ``mask``'s True pixels (None: none)."""
+    rows = np.flatnonzero(mask.any(axis=1))
+    if rows.size == 0:
+        return None
+    cols = np.flatnonzero(mask[rows[0] : rows[-1] + 1].any(axis=0))
+    return int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1

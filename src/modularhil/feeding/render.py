@@ -92,6 +92,15 @@ def _noise_field(h: int, w: int, stream: int) -> F32:
     return out
 
 
+@functools.lru_cache(maxsize=8)
+def _scaled_noise(h: int, w: int) -> F32:
+    """``NOISE_SD * _noise_field(h, w, 0)`` once (elementwise float32, so a window of
+    it is the same bits as scaling that window of the field)."""
+    out: F32 = NOISE_SD * _noise_field(h, w, 0)
+    out.flags.writeable = False
+    return out
+
+
 @functools.lru_cache(maxsize=64)
 def _tiles(food: str) -> tuple[F32, F32, Mask]:
     """A food's texture tiles: fine noise, a smooth colour mix (0..1) and speckles."""
@@ -506,8 +515,8 @@ def render(scene: Scene) -> Frame:
     bg, light_row, bare = _background(scene.size, scene.radius, scene.well, scene.setting)
     rng = np.random.default_rng([scene.seed, zlib.crc32(scene.name.encode()), scene.frame, 0x5E])
     oy, ox = (int(v) for v in rng.integers(0, NOISE_MARGIN, 2))
-    noise = _noise_field(h, w, 0)[oy : oy + h, ox : ox + w]
-    img = bg + (NOISE_SD * noise)[None]  # sensor noise on the bare scene
+    noise = _scaled_noise(h, w)[oy : oy + h, ox : ox + w]
+    img = bg + noise[None]  # sensor noise on the bare scene
     labels = np.full((h, w), -1, dtype=np.int16)
     windows: dict[int, tuple[int, int, int, int]] = {}
     order = sorted(
@@ -519,7 +528,9 @@ def render(scene: Scene) -> Frame:
         if win is not None:
             windows[i] = win
     np.clip(img, 0.0, 255.0, out=img)
-    image = np.ascontiguousarray(img.astype(np.uint8).transpose(1, 2, 0))
+    # one pass: the same float32 -> uint8 conversion as astype, written interleaved
+    image = np.empty((h, w, 3), dtype=np.uint8)
+    np.copyto(image, img.transpose(1, 2, 0), casting="unsafe")
     bboxes, visible = [], []
     for i, st in enumerate(scene.items):
         win = windows.get(i)

@@ -80,7 +80,11 @@ class Softmax:
     bias: F64
 
     def logits(self, x: F64) -> F64:
-        z: F64 = ((x - self.mean) / self.scale) @ self.weights + self.bias
+        # the same operations in the same order, in place on the fresh arrays
+        std = x - self.mean
+        std /= self.scale
+        z: F64 = std @ self.weights
+        z += self.bias
         return z
 
     def proba(self, x: F64) -> F64:
@@ -111,9 +115,9 @@ class MLP:
 
 def softmax(z: F64) -> F64:
     """Row-wise softmax, shifted by the row maximum so exp cannot overflow."""
-    z = z - z.max(axis=-1, keepdims=True)
-    e = np.exp(z)
-    out: F64 = e / e.sum(axis=-1, keepdims=True)
+    out: F64 = z - z.max(axis=-1, keepdims=True)  # a new array: the rest is in place
+    np.exp(out, out=out)
+    out /= out.sum(axis=-1, keepdims=True)
     return out
 
 
@@ -254,13 +258,21 @@ class OfflineBoxBackend:
             return []
         k = self.labels.index(label)
         fg, post = self.posterior(image)
-        chosen = np.zeros(fg.shape, bool)
-        chosen[fg] = post.argmax(axis=1) == k
-        pk = np.zeros(fg.shape)
-        pk[fg] = post[:, k]
+        # over the foreground's box only: every chosen pixel lies in it, and
+        # ft.components gives the same components wherever the mask is cut out
+        box = ft.mask_box(fg)
+        if box is None:
+            return []
+        y0, y1, x0, x1 = box
+        inside = fg[y0:y1, x0:x1]
+        chosen = np.zeros(inside.shape, bool)
+        chosen[inside] = post.argmax(axis=1) == k  # fg's pixels in the same raster order
+        pk = np.zeros(inside.shape)
+        pk[inside] = post[:, k]
         out = []
-        for (x1, y1, x2, y2), m in ft.components(chosen, MIN_BOX_PIXELS):
-            score = float(pk[y1:y2, x1:x2][m].mean())
+        for (bx1, by1, bx2, by2), m in ft.components(chosen, MIN_BOX_PIXELS):
+            score = float(pk[by1:by2, bx1:bx2][m].mean())
+            x1, y1, x2, y2 = bx1 + x0, by1 + y0, bx2 + x0, by2 + y0
             out.append(Detection((float(x1), float(y1), float(x2), float(y2)), score))
         out.sort(key=lambda d: (-d.score, d.box))
         return out[:MAX_BOXES]
