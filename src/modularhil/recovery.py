@@ -33,7 +33,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from modularhil.answers import AnswerCache
-from modularhil.driver import EpisodeWorld, drive
+from modularhil.driver import EpisodeWorld, RecoveryPolicy, drive, drive_policy
 from modularhil.events import (
     EpisodeEnd,
     EpisodeRecord,
@@ -133,20 +133,31 @@ class RecoveryLoop:
     each failed execution; it returns the new state, or ``(state, source)`` with a
     JSON-able ``source`` (a frame id) that the :class:`~modularhil.events.NewState`
     event records.
+
+    ``policy`` (a :class:`~modularhil.driver.RecoveryPolicy`, e.g. a planner that
+    weighs which module to ask and whether at once) takes both decisions instead of
+    a selector and an algorithm, which may then be left out (None; any given are
+    unused). With a ``belief`` its views carry the posterior, and no
+    known-failure guard is put around it: the policy decides when to execute. Its
+    start event records ``repr(policy)`` as the selector and ``"planner"`` as the
+    algorithm.
     """
 
     def __init__(
         self,
         graph: ModuleGraph,
         policies: Mapping[str, ModulePolicy],
-        selector: ModuleSelector,
-        algorithm: QueryingAlgorithm,
+        selector: ModuleSelector | None = None,
+        algorithm: QueryingAlgorithm | None = None,
         horizon: int | None = None,
         max_executions: int | None = None,
         on_event: Callable[[Event], None] | None = None,
         belief: Belief[Event] | None = None,
         new_state: Callable[[], Any] | None = None,
+        policy: RecoveryPolicy | None = None,
     ) -> None:
+        if policy is None and (selector is None or algorithm is None):
+            raise ValueError("give a selector and a querying algorithm, or a policy")
         missing = [n for n in graph.order if n not in policies]
         if missing:
             raise GraphError(f"module {missing[0]!r}: no policy bound to it")
@@ -170,6 +181,7 @@ class RecoveryLoop:
         self.on_event = on_event
         self.belief = belief
         self.new_state = new_state
+        self.policy = policy
 
     def run(self, state: Any, human: Human, executor: Executor, **meta: Any) -> EpisodeRecord:
         """Play one episode from ``state``; ``meta`` is stored in the start event."""
@@ -274,8 +286,8 @@ class _Episode:
                 at=time.time(),
                 graph=self.g.name,
                 modules=list(self.g.order),
-                selector=repr(loop.selector),
-                algorithm=repr(loop.algorithm),
+                selector=repr(loop.selector if loop.policy is None else loop.policy),
+                algorithm=repr(loop.algorithm) if loop.policy is None else "planner",
                 horizon=loop.horizon,
                 max_executions=loop.max_executions,
                 meta=jsonable(meta),
@@ -283,11 +295,17 @@ class _Episode:
         )
         self.run_modules(list(range(len(self.g.order))))
         world: EpisodeWorld = self
-        algorithm = loop.algorithm
-        if loop.belief is not None:
-            aware = EvidenceAware(self, loop.belief)
-            world, algorithm = aware, aware.guard(algorithm)
-        outcome = drive(world, loop.selector, algorithm, loop.horizon, loop.max_executions)
+        if loop.policy is not None:
+            if loop.belief is not None:
+                world = EvidenceAware(self, loop.belief)
+            outcome = drive_policy(world, loop.policy, loop.horizon, loop.max_executions)
+        else:
+            selector, algorithm = loop.selector, loop.algorithm
+            assert selector is not None and algorithm is not None  # checked in __init__
+            if loop.belief is not None:
+                aware = EvidenceAware(self, loop.belief)
+                world, algorithm = aware, aware.guard(algorithm)
+            outcome = drive(world, selector, algorithm, loop.horizon, loop.max_executions)
         self.emit(EpisodeEnd.from_outcome(outcome, t=self.t, at=time.time()))
         return self.record
 
