@@ -52,7 +52,11 @@ def study(
     ctx: typer.Context,
     plates: PlatesOpt = "savory-salad,thanksgiving",
     methods: Annotated[
-        str, typer.Option(help="Comma-separated methods: ours, never, always, confidence.")
+        str,
+        typer.Option(
+            help="Comma-separated methods: ours, never, always, confidence (the paper's), "
+            "planner (beyond the paper: plans each bite exactly over the chain belief)."
+        ),
     ] = "ours,never,always",
     participants: Annotated[int, typer.Option(help="Number of simulated participants.")] = 10,
     seed: SeedOpt = 0,
@@ -481,6 +485,7 @@ def demo(
     from modularhil.feeding.study import (
         METHOD_LABELS,
         METHODS,
+        PLANNER,
         SimulatedBites,
         build_method,
         play_plate,
@@ -553,6 +558,7 @@ def demo(
         algorithm,
         bites=bites,
         images=out_dir,
+        planner=method == PLANNER,
     )
     store.close()
     tmp.cleanup()

@@ -43,7 +43,14 @@ from modularhil.feeding.foods import PLATES
 from modularhil.feeding.pipeline import Backends, BiteAcquisition
 from modularhil.feeding.plate import generate_plate
 from modularhil.feeding.questions import PlateQuestions
-from modularhil.feeding.study import METHODS, bite_rng, build_method, plate_seed, play_plate
+from modularhil.feeding.study import (
+    METHODS,
+    PLANNER,
+    bite_rng,
+    build_method,
+    plate_seed,
+    play_plate,
+)
 from modularhil.feeding.world import BiteWorld, FrameHolder
 from modularhil.interfaces.base import Interface, InterfaceHuman, TimeoutPolicy
 from modularhil.interfaces.questions import Question
@@ -420,6 +427,7 @@ def _play(
             attempts=spec.attempts,
             images=Path(images) if images is not None else None,
             evidence=spec.evidence and spec.method != "never",
+            planner=spec.method == PLANNER,
         )
     finally:
         if store is not None:

@@ -57,6 +57,7 @@ from modularhil.feeding.participant import (
 )
 from modularhil.feeding.participant_model import DEFAULT_MODEL, ParticipantModel
 from modularhil.feeding.pipeline import Backends, BiteAcquisition, CachedBackends
+from modularhil.feeding.planner import ChainPlanner
 from modularhil.feeding.plate import Plate, generate_plate
 from modularhil.feeding.world import AttemptExecutor, BiteWorld, FrameHolder, PlateWorld
 from modularhil.interfaces.sessionlog import LIKERT, SessionLog
@@ -72,23 +73,35 @@ METHODS: dict[str, Method] = {
     "never": Method("never", "query-then-execute"),
     "always": Method("topo", "query-for-all"),
     "confidence": Method("confidence", "quc-wa"),
+    "planner": Method("planner", evidence=True),
 }
-"""The paper's study methods by their short name."""
+"""The study methods by their short name: the paper's four, and beyond the paper the
+planner (:data:`PLANNER`)."""
+PLANNER = "planner"
+"""The method that plans each bite exactly over the chain belief
+(:class:`~modularhil.feeding.planner.ChainPlanner`, task weight
+:data:`PLANNER_TASK_WEIGHT`): it decides which module to ask and whether at once."""
+PLANNER_TASK_WEIGHT = 10.0
+"""The planner's price of a bite not acquired, in query-cost units."""
 METHOD_LABELS = {
     "ours": "Ours (GraphQuery + QUC-WA)",
     "never": "Never Query",
     "always": "Always Query",
     "confidence": "Confidence Query",
+    "planner": "Planner (beyond the paper)",
 }
 METRICS = ("queries_per_plate", "executions_per_plate", "successful_bites_per_plate")
 STUDY_PLATE_SEEDS = 100_000
 """Plate seeds of the study start here (training and calibration use other ranges)."""
 
 
-def build_method(name: str) -> tuple[ModuleSelector, QueryingAlgorithm]:
-    """A fresh selector and querying algorithm for the study method ``name``."""
+def build_method(name: str) -> tuple[ModuleSelector | None, QueryingAlgorithm | None]:
+    """A fresh selector and querying algorithm for the study method ``name`` (None,
+    None for the :data:`PLANNER`: :func:`play_plate` builds it, ``planner=True``)."""
     if name not in METHODS:
         raise ValueError(f"unknown method {name!r} (choose from {', '.join(METHODS)})")
+    if name == PLANNER:
+        return None, None
     return METHODS[name].build()
 
 
@@ -270,14 +283,15 @@ def play_plate(
     pipeline: BiteAcquisition,
     plate: Plate | BiteWorld,
     hooks: BiteHooks,
-    selector: ModuleSelector,
-    algorithm: QueryingAlgorithm,
+    selector: ModuleSelector | None,
+    algorithm: QueryingAlgorithm | None,
     *,
     bites: int = 5,
     attempts: int = 3,
     cost_scale: float = 1.0,
     images: Path | None = None,
     evidence: bool = False,
+    planner: bool = False,
 ) -> list[dict[str, Any]]:
     """Acquire ``bites`` items from ``plate`` (the simulated plate, or any
     :class:`~modularhil.feeding.world.BiteWorld`: a robot's camera and arm), one
@@ -286,10 +300,14 @@ def play_plate(
     events and may wrap its executions. A world that ``renews`` its frame after every
     attempt gives the loop a new state before the next round (answers about the old
     frame are dropped). ``evidence``: the evidence-aware option
-    (:mod:`modularhil.feeding.belief`). Returns one row per bite (``bite`` from 1,
+    (:mod:`modularhil.feeding.belief`); ``planner``: every decision by the
+    :class:`~modularhil.feeding.planner.ChainPlanner` over that belief (``selector``
+    and ``algorithm`` unused). Returns one row per bite (``bite`` from 1,
     ``success``, ``queries``, ``executions``, ``query_cost``, ``reason``, ``food``,
     and the episode's ``record``)."""
     world: BiteWorld = PlateWorld(plate) if isinstance(plate, Plate) else plate
+    if not planner and (selector is None or algorithm is None):
+        raise ValueError("give a selector and a querying algorithm, or planner=True")
     graph = pipeline.graph(cost_scale)
     session = hooks.session
     out = []
@@ -319,8 +337,18 @@ def play_plate(
             algorithm,
             max_executions=attempts,
             on_event=on_event,
-            belief=ChainEvidence() if evidence else None,
+            belief=ChainEvidence() if evidence or planner else None,
             new_state=renew if world.renews else None,
+            policy=(
+                ChainPlanner(
+                    PLANNER_TASK_WEIGHT,
+                    max_executions=attempts,
+                    horizon=2 * (len(graph) + 1),  # the loop's default T
+                    renews=world.renews,
+                )
+                if planner
+                else None
+            ),
         )
         acting = hooks.executor(b, executor)
         record = loop.run(frame.image, human, acting, bite=b + 1, plate=world.name)
@@ -794,6 +822,7 @@ class _Session:
             attempts=cfg.attempts_per_bite,
             cost_scale=self.profile.workload_scale,
             evidence=cfg.evidence and self.method != "never",
+            planner=self.method == PLANNER,
         )
         rows = []
         for b in bites:
