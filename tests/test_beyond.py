@@ -74,20 +74,21 @@ def test_planning_study_pairs_the_planner_with_its_optimum(tmp_path):
         "expert": 1.0,
     }
     rows = play_planning_world(world, "changed-only", trials=12, seed=2)
-    assert {r["method"] for r in rows} == {"paper", "evidence", "planner", "optimum"}
-    assert len(rows) == 4 * 12
+    assert {r["method"] for r in rows} == {"paper", "evidence", "rollout", "planner", "optimum"}
+    assert len(rows) == 5 * 12
     summary = {e["method"]: e for e in summarise(rows)}
 
     # the optimum's expectation: never more than the evidence-aware loop's objective
     def objective(e):
         return e["query_cost"] + 10.0 * e["task_cost"]
 
-    assert objective(summary["optimum"]) <= objective(summary["evidence"]) + 3 * max(
-        summary["evidence"]["query_cost_se"], 0.05
-    )
+    for m in ("evidence", "rollout"):
+        assert objective(summary["optimum"]) <= objective(summary[m]) + 3 * max(
+            summary[m]["query_cost_se"], 0.05
+        )
     assert summary["planner"]["query_cost_se"] == 0.0  # the reference of the pairing
     assert summary["paper"]["task_cost"] > summary["planner"]["task_cost"]
     paths = draw_beyond(run_beyond(SMALL, trials=4, seed=1), tmp_path, list(summary.values()))
     assert paths[0].stat().st_size > 0
     text = planning_section(list(summary.values()), 12)
-    assert "Exact optimum" in text and "changed-only" in text
+    assert "Exact optimum" in text and "changed-only" in text and "Rollout planner" in text

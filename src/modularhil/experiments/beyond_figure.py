@@ -91,6 +91,7 @@ def draw_beyond(
 PLAN_COLOURS = {
     "paper": "#9e3d3d",
     "evidence": "#2b7bba",
+    "rollout": "#d08c2e",
     "planner": "#2e8b57",
     "optimum": "#555555",
 }
@@ -148,7 +149,9 @@ def planning_section(summary: Sequence[dict[str, Any]], trials: int) -> str:
         "optimum row is its expected value on each trial's graph, an exact sum over the "
         "graph's fault vectors. Each world is read under both observation models: what "
         "the synthetic expert reveals (answers-reveal-inputs) and what a robot sees "
-        "(changed-only). "
+        "(changed-only). The rollout planner (one step of lookahead over TopoQuery + "
+        "Query-then-Execute on worlds sampled from the belief, what `simulate --selector "
+        "planner` plays beyond exact reach) is shown where the optimum measures its gap. "
         f"Means over {trials} paired trials; +- is the standard error of the paired "
         "difference to the planner on the same trials.",
         "",

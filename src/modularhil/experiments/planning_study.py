@@ -5,6 +5,9 @@ a sure expert) every trial is played by
 
 - ``paper``: GraphQuery + QUC-WA on the paper's confidences;
 - ``evidence``: GraphQuery + QUC-WA, evidence-aware, under the observation model;
+- ``rollout``: the rollout planner (task weight 10, its defaults: TopoQuery +
+  Query-then-Execute base, 32 sampled worlds, 16 candidates; seeded by ``seed``), the
+  planner ``simulate`` plays beyond exact reach, here where the optimum shows its gap;
 - ``planner``: the exact planner (task weight 10) on the forward-filtered belief;
 
 and ``optimum`` is the planner's own expected value on each trial's graph (an exact
@@ -23,6 +26,7 @@ from typing import Any
 
 from modularhil.graph import OBSERVATION_MODELS
 from modularhil.method import Method
+from modularhil.planning import RolloutPolicy
 from modularhil.pool import run_jobs
 from modularhil.sim.engine import horizon_for, play_trials
 from modularhil.sim.episode import LogicTrial
@@ -34,10 +38,11 @@ WORLDS = (
     WorldSetting(8, "all-and", 0.7, 0.4, 3, 0.32, 0.0, 1.0),
 )
 TASK_WEIGHT = 10.0
-METHODS = ("paper", "evidence", "planner", "optimum")
+METHODS = ("paper", "evidence", "rollout", "planner", "optimum")
 LABELS = {
     "paper": "GraphQuery + QUC-WA (paper)",
     "evidence": "GraphQuery + QUC-WA, evidence-aware",
+    "rollout": "Rollout planner (task weight 10)",
     "planner": f"Planner (task weight {TASK_WEIGHT:g})",
     "optimum": "Exact optimum (expected)",
 }
@@ -69,6 +74,10 @@ def play_planning_world(
     played = play_trials(lts, sel, alg, horizon, evidence=True, observations=observations)
     for k, o in enumerate(played):
         add("evidence", k, o.metrics())
+    rollout = RolloutPolicy(TASK_WEIGHT, seed=seed)
+    played = play_trials(lts, None, None, horizon, observations=observations, policy=rollout)
+    for k, o in enumerate(played):
+        add("rollout", k, o.metrics())
     planner = Method("planner", evidence=True, task_weight=TASK_WEIGHT)
     for k, lt in enumerate(lts):
         policy = planner_for(planner)

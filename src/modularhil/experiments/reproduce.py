@@ -23,6 +23,7 @@ from modularhil.experiments.checks import build_report
 from modularhil.experiments.claims import TIMING_CELLS
 from modularhil.experiments.figures import Summary, draw_all
 from modularhil.experiments.grids import FIGURE_NAMES, BeyondGrid, cells_for
+from modularhil.experiments.planning_study import METHODS as PLANNING_METHODS
 from modularhil.experiments.planning_study import run_planning
 from modularhil.experiments.planning_study import summarise as summarise_planning
 from modularhil.experiments.runner import Progress, check_workers, run_cells
@@ -73,7 +74,7 @@ def _planning_rows(out: Path, trials: int, seed: int, workers: int | None) -> li
     seed match)."""
     path = out / "planning.parquet"
     meta = out / "planning.json"
-    want = {"trials": trials, "seed": seed}
+    want = {"trials": trials, "seed": seed, "methods": list(PLANNING_METHODS)}
     if path.exists() and meta.exists() and json.loads(meta.read_text()) == want:
         return list(pd.read_parquet(path).to_dict("records"))
     rows = run_planning(trials, seed, workers or os.cpu_count() or 1)
