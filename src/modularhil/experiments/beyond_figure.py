@@ -126,7 +126,9 @@ def _draw_planning(axes: Any, summary: Sequence[dict[str, Any]]) -> None:
                 ha="center",
                 fontsize=6,
             )
-        short = {"evidence": "evidence-aware"}
+        top = max(es[m]["query_cost"] + es[m]["query_cost_se"] for m in ms)
+        ax.set_ylim(0, top * 1.15 + 0.05)  # room for the Task Cost labels
+        short = {"evidence": "evidence-\naware"}
         ax.set_xticks(xs, [short.get(m, m) for m in ms], fontsize=7)
         ax.set_title(f"N=8 ({hi:g}, {lo:g}), {obs}: Query Cost", fontsize=8)
         ax.grid(alpha=0.3, axis="y")
