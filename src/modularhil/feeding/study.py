@@ -448,42 +448,6 @@ def block_experience(
     )
 
 
-class StudyLog(Protocol):
-    """The writes a simulated study makes to its session log (a
-    :class:`~modularhil.interfaces.sessionlog.SessionLog`, or a :class:`_Recorder`
-    in a worker process)."""
-
-    def start_session(
-        self,
-        session: str,
-        *,
-        participant: str,
-        method: str,
-        plate: str,
-        interface: str,
-        plate_seed: int | None = None,
-        study: str | None = None,
-        heterogeneity: bool = False,
-        block: int | None = None,
-        config: Mapping[str, Any] | None = None,
-    ) -> None: ...
-
-    def event(self, session: str, bite: int, event: Event) -> None: ...
-
-    def bite_outcome(self, session: str, outcome: Mapping[str, Any]) -> None: ...
-
-    def end_session(self, session: str, status: str = "completed") -> None: ...
-
-    def questionnaire(
-        self,
-        participant: str,
-        method: str,
-        scores: Mapping[str, int | None],
-        study: str | None = None,
-        modelled: bool = False,
-    ) -> None: ...
-
-
 class _Recorder:
     """A worker's stand-in for the session log: keeps every write, in order, so the
     parent can make them on the real log in the serial run's order."""
@@ -551,6 +515,11 @@ class _Recorder:
                 for name, args, kwargs in self.writes[i:j]:
                     getattr(log, name)(*args, **kwargs)
             i = j
+
+
+StudyLog = SessionLog | _Recorder
+"""Where a simulated study writes its session log: the log itself, or in a worker
+process a :class:`_Recorder` the parent replays."""
 
 
 @dataclass
