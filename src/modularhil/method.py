@@ -36,6 +36,11 @@ SELECTOR_LABELS = {
 PLANNER = "planner"
 """The planner's selector name: it decides which module to ask and whether at once
 (:mod:`modularhil.planning`), so a method naming it ignores its algorithm."""
+PLANNER_KINDS = ("auto", "exact", "rollout")
+"""Which planner a planner method plays: ``exact`` (expectimin over belief states,
+:class:`~modularhil.planning.PlannerPolicy`), ``rollout`` (one step of lookahead over a
+base policy, :class:`~modularhil.planning.RolloutPolicy`), or ``auto``: exact while it
+is tractable in the world played, the rollout beyond."""
 ALGORITHM_LABELS = {
     "execute-first": "Execute-First",
     "query-then-execute": "Query-then-Execute",
@@ -62,6 +67,8 @@ class Method:
     None: what the world's graph declares."""
     task_weight: float = 10.0
     """The planner's price of a failed task, in query-cost units (planner only)."""
+    planner: str = "auto"
+    """Which planner (:data:`PLANNER_KINDS`; planner only)."""
 
     def __post_init__(self) -> None:
         known = [*SELECTORS, *BEYOND_SELECTORS, PLANNER]
@@ -78,6 +85,12 @@ class Method:
             raise ValueError("observations are read by the evidence-aware option only")
         if not self.task_weight >= 0 or self.task_weight == float("inf"):
             raise ValueError(f"task_weight must be a finite number >= 0, got {self.task_weight}")
+        if self.planner not in PLANNER_KINDS:
+            raise ValueError(
+                f"unknown planner {self.planner!r} (choose from {', '.join(PLANNER_KINDS)})"
+            )
+        if self.planner != "auto" and self.selector != PLANNER:
+            raise ValueError("planner= chooses the planner of the planner selector only")
         if self.selector == "voi" and not self.evidence:
             raise ValueError("the voi selector needs the evidence-aware option (evidence=True)")
         if self.algorithm not in ALGORITHMS:
@@ -100,7 +113,8 @@ class Method:
     @property
     def label(self) -> str:
         if self.selector == PLANNER:
-            text = f"Planner (task weight {self.task_weight:g})"
+            kind = {"auto": "Planner", "exact": "Exact planner", "rollout": "Rollout planner"}
+            text = f"{kind[self.planner]} (task weight {self.task_weight:g})"
         else:
             text = f"{SELECTOR_LABELS[self.selector]} + {ALGORITHM_LABELS[self.algorithm]}"
         text += ", evidence-aware" if self.evidence else ""
@@ -114,4 +128,6 @@ class Method:
             del d["observations"]
         if self.selector != PLANNER:
             del d["task_weight"]
+        if self.planner == "auto":
+            del d["planner"]  # cell keys of earlier planner methods unchanged
         return d

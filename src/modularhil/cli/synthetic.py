@@ -152,6 +152,16 @@ def simulate(
             "(--selector planner only).",
         ),
     ] = 10.0,
+    planner: Annotated[
+        str,
+        typer.Option(
+            help="Which planner --selector planner plays: exact (expectimin over belief "
+            "states: seconds per trial near 10 uncertain modules), rollout (one step of "
+            "lookahead over TopoQuery + Query-then-Execute), or auto: exact up to 10 "
+            "uncertain modules with a sure expert and 5 with a noisy one, the rollout "
+            "beyond.",
+        ),
+    ] = "auto",
     rollout_samples: Annotated[
         int | None,
         typer.Option(
@@ -206,6 +216,8 @@ def simulate(
         )
     if algorithm not in ALGORITHMS:
         raise fail(f"unknown algorithm {algorithm!r} (choose from {', '.join(ALGORITHMS)})")
+    if planner != "auto" and selector != "planner":
+        raise fail(f"--planner {planner} chooses the planner of --selector planner only")
     if workload not in ("constant", "history"):
         raise fail(f"unknown workload {workload!r} (choose from constant, history)")
     try:
@@ -219,6 +231,7 @@ def simulate(
             evidence=evidence,
             observations=observations,
             task_weight=task_weight,
+            planner=planner,
         )
         planned = selector == "planner"
         sel, alg = (None, None) if planned else method.build()
@@ -245,7 +258,7 @@ def simulate(
     if attempt_weight and not isinstance(policy, RolloutPolicy):
         raise fail(
             "--attempt-weight prices failed attempts in the rollout planner only "
-            "(--selector planner beyond exact planning's reach)"
+            "(--planner rollout, or auto beyond exact planning's reach)"
         )
     tic = time.perf_counter()
     parts: list[dict[str, Any]] = []
@@ -431,7 +444,8 @@ def recommend(
         typer.Option(
             "--beyond",
             help="Also consider the methods beyond the paper (the evidence-aware option, "
-            "ValueOfInformation, HybridQuery).",
+            "ValueOfInformation, HybridQuery, and a planner: the exact one up to N = 8, "
+            "the rollout up to N = 25).",
         ),
     ] = False,
     as_json: JsonOpt = False,
@@ -446,6 +460,7 @@ def recommend(
     from modularhil.experiments.recommend import (
         DEFAULT_ORDER,
         RANKABLE,
+        candidates,
         paper_note,
         world_from_graph,
     )
@@ -469,7 +484,7 @@ def recommend(
     except ValueError as e:
         raise fail(str(e)) from None
     order = (metric, *[m for m in DEFAULT_ORDER if m != metric])
-    n = 30 + (4 if beyond else 0)
+    n = len(candidates(beyond, world))
     with err.status(f"simulating {n} candidates x {trials} trials..."):
         rec = run(world, order, trials, seed, beyond=beyond)
     note = paper_note(rec)
@@ -477,7 +492,12 @@ def recommend(
         payload = {
             "setting": {k: getattr(world, k) for k in world.__dataclass_fields__},
             "order": list(order),
-            "recommended": {"selector": rec.chosen.selector, "algorithm": rec.chosen.algorithm},
+            "recommended": {
+                "selector": rec.chosen.selector,
+                "algorithm": rec.chosen.algorithm,
+                "evidence": rec.chosen.evidence,
+                "label": rec.chosen.label,
+            },
             "tied": rec.tied,
             "steps": rec.steps,
             "note": note,
@@ -485,6 +505,8 @@ def recommend(
                 {
                     "selector": r.method.selector,
                     "algorithm": r.method.algorithm,
+                    "evidence": r.method.evidence,
+                    "label": r.method.label,
                     "mean": r.mean,
                     "median": r.median,
                 }

@@ -44,8 +44,9 @@ def play_world(
     lts = [LogicTrial(sample_trial(w, seed, k)) for k in range(trials)]
     for m, col in zip(ms, cols, strict=True):
         if m.selector == PLANNER:
+            policy = planner_for(m, w, seed=seed)
             outcomes = play_trials(
-                lts, None, None, horizon, observations=m.observations, policy=planner_for(m)
+                lts, None, None, horizon, observations=m.observations, policy=policy
             )
         else:
             sel, alg = m.build()

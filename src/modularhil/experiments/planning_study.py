@@ -26,7 +26,7 @@ from typing import Any
 
 from modularhil.graph import OBSERVATION_MODELS
 from modularhil.method import Method
-from modularhil.planning import RolloutPolicy
+from modularhil.planning import PlannerPolicy, RolloutPolicy
 from modularhil.pool import run_jobs
 from modularhil.sim.engine import horizon_for, play_trials
 from modularhil.sim.episode import LogicTrial
@@ -78,9 +78,10 @@ def play_planning_world(
     played = play_trials(lts, None, None, horizon, observations=observations, policy=rollout)
     for k, o in enumerate(played):
         add("rollout", k, o.metrics())
-    planner = Method("planner", evidence=True, task_weight=TASK_WEIGHT)
+    planner = Method("planner", evidence=True, task_weight=TASK_WEIGHT, planner="exact")
     for k, lt in enumerate(lts):
         policy = planner_for(planner)
+        assert isinstance(policy, PlannerPolicy)
         (o,) = play_trials([lt], None, None, horizon, observations=observations, policy=policy)
         add("planner", k, o.metrics())
         assert policy.planner is not None

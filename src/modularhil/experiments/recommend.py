@@ -20,7 +20,7 @@ from modularhil.experiments.cells import play_world
 from modularhil.experiments.grids import ALGORITHM_NAMES, SELECTOR_NAMES
 from modularhil.graph import Gate, ModuleGraph
 from modularhil.method import Method
-from modularhil.sim.evidence_episode import EXACT_UP_TO
+from modularhil.sim.evidence_episode import PLAN_EXACTLY_UP_TO
 from modularhil.sim.generator import WorldSetting
 
 DEFAULT_ORDER = ("task_cost", "total_timesteps", "query_cost", "failed_attempts")
@@ -37,28 +37,50 @@ BEYOND_CANDIDATES = (
 """Beyond the paper: the evidence-aware option and the two new selectors."""
 
 
-PLANNER = Method("planner", evidence=True)
+PLANNER = Method("planner", evidence=True, planner="exact")
 """Beyond the paper: the exact planner, a candidate where it is tractable."""
 PLANNER_MAX_N = 8
-"""Largest N (counting the state) the planner is ranked at (seconds per trial there)."""
+"""Largest N (counting the state) the exact planner is ranked at (seconds per trial there)."""
+ROLLOUT_PLANNER = Method("planner", evidence=True, planner="rollout")
+"""Beyond the paper: the rollout planner, the candidate planner beyond exact reach."""
+ROLLOUT_MAX_N = 25
+"""Largest N the rollout planner is ranked at (a tenth of a second per trial there)."""
 
 
 def planner_fits(world: WorldSetting) -> bool:
-    """Whether the exact planner plays ``world``: its belief is exact (at most 14
-    uncertain modules) and N is small enough for seconds per trial."""
-    return world.modules <= PLANNER_MAX_N and world.uncertain <= EXACT_UP_TO
+    """Whether the exact planner plays ``world`` in seconds per trial: N is small and
+    so is the number of uncertain modules (fewer with a noisy expert)."""
+    sure = world.expert >= 1.0
+    return world.modules <= PLANNER_MAX_N and world.uncertain <= PLAN_EXACTLY_UP_TO[sure]
+
+
+def rollout_fits(world: WorldSetting) -> bool:
+    """Whether the rollout planner plays ``world`` in well under a second per trial."""
+    return world.modules <= ROLLOUT_MAX_N
+
+
+def planner_candidate(world: WorldSetting) -> Method | None:
+    """The planner ranked for ``world``: the exact one where it and every neighbouring
+    setting (the robustness re-runs) fit it, else the rollout where they fit that."""
+    worlds = [world, *neighbours(world)]
+    if all(planner_fits(w) for w in worlds):
+        return PLANNER
+    if all(rollout_fits(w) for w in worlds):
+        return ROLLOUT_PLANNER
+    return None
 
 
 def candidates(beyond: bool = False, world: WorldSetting | None = None) -> list[Method]:
     """Every selector/algorithm pair (MIP left out: it returns BruteForce's choice,
-    slower), and with ``beyond`` the evidence-aware methods too, and the planner when
-    ``world`` and its neighbouring settings are small enough for it."""
+    slower), and with ``beyond`` the evidence-aware methods too, and a planner
+    (:func:`planner_candidate`) when ``world`` is given and small enough for one."""
     paper = [Method(s, a) for s in SELECTOR_NAMES for a in ALGORITHM_NAMES]
     if not beyond:
         return paper
     extra = list(BEYOND_CANDIDATES)
-    if world is not None and all(planner_fits(w) for w in [world, *neighbours(world)]):
-        extra.append(PLANNER)
+    planner = planner_candidate(world) if world is not None else None
+    if planner is not None:
+        extra.append(planner)
     return paper + extra
 
 

@@ -21,8 +21,6 @@ With the option off, nothing here runs and the paper's behaviour is unchanged.
 
 from __future__ import annotations
 
-from typing import overload
-
 from modularhil.belief import ExactBelief, SampledBelief
 from modularhil.belief.filtered import FilteredBelief
 from modularhil.driver import Outcome, RecoveryPolicy, drive, drive_policy
@@ -118,30 +116,6 @@ def play_evidence(
     return drive(ep, selector, ep.guard(algorithm), horizon)
 
 
-@overload
-def planner_for(
-    method: Method,
-    world: None = None,
-    workload: HistoryWorkload | None = None,
-    samples: int | None = None,
-    seed: int = 0,
-    candidates: int | None = None,
-    attempt_weight: float = 0.0,
-) -> PlannerPolicy: ...
-
-
-@overload
-def planner_for(
-    method: Method,
-    world: WorldSetting,
-    workload: HistoryWorkload | None = None,
-    samples: int | None = None,
-    seed: int = 0,
-    candidates: int | None = None,
-    attempt_weight: float = 0.0,
-) -> PlannerPolicy | RolloutPolicy: ...
-
-
 def planner_for(
     method: Method,
     world: WorldSetting | None = None,
@@ -153,15 +127,20 @@ def planner_for(
 ) -> PlannerPolicy | RolloutPolicy:
     """The planner a method names (:data:`~modularhil.method.PLANNER`) for ``world``.
 
-    Exact planning (:class:`~modularhil.planning.PlannerPolicy`) while it is
-    tractable -- at most :data:`PLAN_EXACTLY_UP_TO` uncertain modules, or ``world``
-    None -- else the rollout over TopoQuery + Query-then-Execute
+    The method's ``planner`` decides: ``exact`` or ``rollout`` are played as named;
+    ``auto`` plays exact planning (:class:`~modularhil.planning.PlannerPolicy`) while
+    it is tractable -- at most :data:`PLAN_EXACTLY_UP_TO` uncertain modules, or
+    ``world`` None -- else the rollout over TopoQuery + Query-then-Execute
     (:class:`~modularhil.planning.RolloutPolicy`: ``samples`` worlds and
     ``candidates`` modules per decision, None for its defaults; seeded by ``seed``;
     ``workload``: the costs it must foresee; ``attempt_weight``: its price of a
     failed attempt).
     """
-    if world is None or world.uncertain <= PLAN_EXACTLY_UP_TO[world.expert >= 1.0]:
+    exact = method.planner == "exact" or (
+        method.planner == "auto"
+        and (world is None or world.uncertain <= PLAN_EXACTLY_UP_TO[world.expert >= 1.0])
+    )
+    if exact:
         return PlannerPolicy(method.task_weight, lookahead=None)
     return RolloutPolicy(
         method.task_weight,
