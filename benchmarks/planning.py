@@ -1,6 +1,7 @@
 """Every method's gap to the exact optimum on a fixed set of small worlds (planning issue).
 
     .venv/bin/python benchmarks/planning.py [--quick] [--worlds 3] [--csv out.csv]
+    .venv/bin/python benchmarks/planning.py --skip-small --rollout-speed 10
 
 The worlds: chains and random all-AND graphs, confidences (0.8, 0.3) and (0.7, 0.4)
 (3 low modules), Q = 0.32; with a sure expert at N = 8 (N counts the state), with
@@ -38,7 +39,7 @@ import numpy as np  # noqa: E402
 from modularhil.driver import Outcome, drive, drive_policy  # noqa: E402
 from modularhil.graph import ModuleGraph, chain  # noqa: E402
 from modularhil.method import Method  # noqa: E402
-from modularhil.planning import ExactPlanner, optimum_at  # noqa: E402
+from modularhil.planning import ExactPlanner, RolloutPolicy, optimum_at  # noqa: E402
 from modularhil.querying import RoundState  # noqa: E402
 from modularhil.sim.engine import horizon_for  # noqa: E402
 from modularhil.sim.enumerated import expected_metrics  # noqa: E402
@@ -141,6 +142,30 @@ def large_worlds(trials: int) -> None:
             print(f"{n:3d} {name:34} {tc:6.2f} {qc:7.2f} {fa:6.2f} {ms:9.1f}")
 
 
+def rollout_speed(trials: int) -> None:
+    """The rollout planner's Computation Time per trial, its shortcuts (every candidate
+    at once, the base's closed form, branch and bound) against the reference path
+    (``fast=False, prune=False``) in the same run, and whether every outcome is the
+    same (it must be: the shortcuts change no decision)."""
+    print(f"\n## rollout planner speed, all-AND (0.8, 0.3), seed 7, {trials} trials")
+    print(f"{'N':>3} {'c_expert':>8} {'reference ms':>13} {'fast ms':>8} {'speed-up':>9}  same")
+    for n in (25, 50):
+        for ce in (0.8, 1.0):
+            setting = WorldSetting(n, "all-and", 0.8, 0.3, 3, 0.32, 0.0, ce)
+            horizon = horizon_for(setting)
+            lts = [LogicTrial(sample_trial(setting, 7, k)) for k in range(trials)]
+            ms, outs = [], []
+            for kw in ({"fast": False, "prune": False}, {}):
+                policy = RolloutPolicy(10.0, seed=7, **kw)
+                played = [play_planned(lt, policy, horizon) for lt in lts]
+                ms.append(1000 * sum(o.computation_time_s for o in played) / trials)
+                outs.append(
+                    [(o.success, o.query_cost, o.failed_attempts, o.timesteps) for o in played]
+                )
+            same = "yes" if outs[0] == outs[1] else "NO"
+            print(f"{n:3d} {ce:8.1f} {ms[0]:13.1f} {ms[1]:8.1f} {ms[0] / ms[1]:8.1f}x  {same}")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="N = 5 worlds, a sure expert only")
@@ -159,6 +184,13 @@ def main() -> int:
         default=0,
         metavar="TRIALS",
         help="also play N = 25 and 50 with a noisy expert, TRIALS trials each",
+    )
+    ap.add_argument(
+        "--rollout-speed",
+        type=int,
+        default=0,
+        metavar="TRIALS",
+        help="also time the rollout planner against its reference path at N = 25 and 50",
     )
     args = ap.parse_args()
     print(
@@ -245,6 +277,8 @@ def main() -> int:
         )
     if args.large:
         large_worlds(args.large)
+    if args.rollout_speed:
+        rollout_speed(args.rollout_speed)
     if args.csv and rows:
         with args.csv.open("w", newline="") as f:
             w = csv.DictWriter(f, fieldnames=list(rows[0]))

@@ -1,6 +1,8 @@
 """The rollout planner: its world simulator plays exactly what ``drive`` plays, it never
 does worse than its base (policy improvement, checked by exact sums over fault vectors
-on tiny graphs), it is seeded, and ``simulate --selector planner`` runs it at large N."""
+on tiny graphs), it is seeded, and ``simulate --selector planner`` runs it at large N.
+Its shortcuts (the base's closed form, every candidate played at once, branch and
+bound) give exactly the reference path's sums and decisions."""
 
 from __future__ import annotations
 
@@ -20,6 +22,7 @@ from modularhil.method import Method
 from modularhil.planning import PlannerPolicy, RolloutPolicy
 from modularhil.planning.rollout import (
     BASES,
+    TIE_MARGIN,
     BaseActions,
     GraphModel,
     RolloutStart,
@@ -266,8 +269,10 @@ def test_changed_only_samples_the_latent_answer_values() -> None:
         p_fail = 1.0 - ep.success_now()
         if not 0.05 < p_fail < 0.95:
             continue
-        policy = RolloutPolicy(1.0, samples=6000, seed=k, horizon=ep.t + 1)
+        # prune=False: every value exact, "execute now"'s too when it is not the base's
+        policy = RolloutPolicy(1.0, samples=6000, seed=k, horizon=ep.t + 1, prune=False)
         d = policy.decide(RoundState(0, 2), ep.view())
+        assert not any(d.pruned)
         assert d.values[d.candidates.index(None)] == pytest.approx(p_fail, abs=0.03)
         checked += 1
     assert checked >= 2
@@ -299,3 +304,217 @@ def test_a_price_on_failed_attempts_enters_the_value_and_the_cli() -> None:
     assert json.loads(r.output)["setting"]["rollout"]["attempt_weight"] == 1.0
     exact = runner.invoke(app, [*base, "--modules", "5", "--attempt-weight", "1"])
     assert exact.exit_code != 0 and "rollout planner only" in exact.output
+
+
+def query_times(rng: np.random.Generator, t: int) -> tuple[int, ...]:
+    """Some earlier timesteps, in order, as the query times of a start at ``t``."""
+    return tuple(int(x) for x in np.flatnonzero(rng.random(t) < 0.5))
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    n=st.integers(2, 14),
+    structure=st.sampled_from(STRUCTURES),
+    asked_bits=st.integers(0, 2**13 - 1),
+    t=st.integers(0, 40),
+    executions=st.integers(0, 4),
+    round_queries=st.integers(0, 3),
+    cap=st.sampled_from([None, 1, 2, 3, 6]),
+    workload=st.booleans(),
+    first=st.integers(-1, 12),
+)
+def test_the_closed_form_base_is_the_generic_one(
+    seed, n, structure, asked_bits, t, executions, round_queries, cap, workload, first
+) -> None:
+    """TopoQuery + Query-then-Execute in closed form (``BaseActions.topo_qte``) yields
+    exactly the actions and costs of the real selector and algorithm, from any start:
+    any answered modules, time, executions, queries this round, cap and workload."""
+    setting = WorldSetting(n, structure, 0.8, 0.3, min(3, n - 1), 0.32, 0.3, 0.8)
+    lt = LogicTrial(sample_trial(setting, seed, 0))
+    horizon = horizon_for(setting)
+    t %= horizon
+    asked = np.array([(asked_bits >> i) & 1 for i in range(lt.n)], dtype=bool)
+    qt = query_times(np.random.default_rng(seed), t) if workload else ()
+    start = RolloutStart(asked, t, qt, executions, round_queries)
+    model = GraphModel.of(lt.graph, lt.prior, lt.expert)
+    schedule = HistoryWorkload() if workload else None
+    gen = BaseActions(model, base_policy("topo-qte"), lt.cost, horizon, cap, schedule)
+    assert gen.closed_form
+    assert not BaseActions(model, base_policy("graph-quc-wa"), lt.cost, horizon).closed_form
+    action = None if first < 0 else first % lt.n
+    fast = list(gen.topo_qte(start, action))
+    assert fast == list(gen.actions(start, action))
+    assert fast and fast[0][0] == (-1 if action is None else action)
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    n=st.integers(3, 12),
+    structure=st.sampled_from(STRUCTURES),
+    expert=st.sampled_from([1.0, 0.8, 0.5]),
+    k=st.integers(1, 40),
+    t=st.integers(0, 20),
+    cap=st.sampled_from([None, 1, 3]),
+    workload=st.booleans(),
+    firsts=st.lists(st.integers(-1, 11), min_size=1, max_size=6),
+    base_at=st.integers(0, 5),
+    attempt_weight=st.sampled_from([0.0, 0.5]),
+)
+def test_every_engine_sums_what_play_sums(
+    seed, n, structure, expert, k, t, cap, workload, firsts, base_at, attempt_weight
+) -> None:
+    """Random worlds, answers in effect (any value per world, as under changed-only) and
+    expert errors: playing every candidate at once (``play_many``, and the closed form's
+    cohorts ``play_topo_qte``) gives each one exactly the totals ``play`` gives it alone;
+    bounded by the base's value, a candidate is either played out or abandoned with a
+    partial value between that bound and its full value."""
+    setting = WorldSetting(n, structure, 0.8, 0.3, 3, 0.32, 0.3, expert)
+    lt = LogicTrial(sample_trial(setting, seed, 0))
+    horizon = horizon_for(setting)
+    t %= horizon
+    rng = np.random.default_rng(seed)
+    notz = bool_to_rows(rng.random((lt.n, k)) < lt.prior[:, None])
+    asked = rng.random(lt.n) < 0.3
+    cache = {int(m): int(rng.integers(1 << k)) for m in np.flatnonzero(asked)}
+    flips = noise_flips(lt.expert, rng.random((k, horizon - t)))
+    model = GraphModel.of(lt.graph, lt.prior, lt.expert)
+    worlds = WorldBits(model, notz, cache, flips, k)
+    schedule = HistoryWorkload() if workload else None
+    start = RolloutStart(asked, t, query_times(rng, t) if workload else ())
+    cands = [None if f < 0 else f % lt.n for f in firsts]
+    b, weight = base_at % len(cands), 10.0
+    for base in BASES:
+        gen = BaseActions(model, base_policy(base), lt.cost, horizon, cap, schedule)
+        ref = [worlds.play(gen.actions(start, c)) for c in cands]
+        bound = ref[b].value(weight, attempt_weight) - TIE_MARGIN
+        for engine in ("many", "cohorts") if gen.closed_form else ("many",):
+
+            def play(gen: BaseActions = gen, engine: str = engine, **kw) -> list:
+                if engine == "cohorts":
+                    return worlds.play_topo_qte(gen, start, cands, **kw)
+                return worlds.play_many([gen.actions(start, c) for c in cands], **kw)
+
+            assert play() == ref
+            got = play(base=b, task_weight=weight, attempt_weight=attempt_weight)
+            assert got[b] == ref[b]
+            for g, r in zip(got, ref, strict=True):
+                if g.complete:
+                    assert g == r
+                else:
+                    low, full = g.value(weight, attempt_weight), r.value(weight, attempt_weight)
+                    assert bound <= low <= full
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    n=st.integers(3, 11),
+    structure=st.sampled_from(STRUCTURES),
+    expert=st.sampled_from([1.0, 0.8]),
+    base=st.sampled_from(BASES),
+    prefix=st.integers(0, 8),
+    workload=st.booleans(),
+    cap=st.sampled_from([None, 2]),
+    attempt_weight=st.sampled_from([0.0, 0.5]),
+    samples=st.sampled_from([4, 16, 32]),
+    candidates=st.sampled_from([0, 2, 16]),
+    mode=st.sampled_from([(True, True), (True, False), (False, True)]),
+    changed_only=st.booleans(),
+)
+def test_the_shortcuts_decide_what_the_reference_decides(
+    seed,
+    n,
+    structure,
+    expert,
+    base,
+    prefix,
+    workload,
+    cap,
+    attempt_weight,
+    samples,
+    candidates,
+    mode,
+    changed_only,
+) -> None:
+    """From random mid-episode states, the fast and pruned paths choose exactly what the
+    reference (``fast=False, prune=False``: the generic base, one candidate at a time,
+    every one played out) chooses; every value is the same, except that an abandoned
+    candidate holds a lower bound already at least the chosen value less the margin."""
+    setting = WorldSetting(n, structure, 0.8, 0.3, 3, 0.32, 0.3, expert)
+    lt = LogicTrial(sample_trial(setting, seed, 0))
+    horizon = horizon_for(setting)
+    schedule = HistoryWorkload() if workload else None
+    obs = "changed-only" if changed_only else None
+    ep = EvidenceEpisode(lt, schedule, observations=obs)
+    rng = np.random.default_rng(seed)
+    executions = round_queries = 0
+    for _ in range(prefix):
+        if ep.t >= horizon - 1:
+            break
+        if rng.random() < 0.2:
+            if ep.execute(0.0):
+                return  # the episode is over: no decision left
+            executions += 1
+            round_queries = 0
+        else:
+            m = int(rng.integers(lt.n))
+            ep.query(m, float(ep.view().cost[m]), 0.0)
+            round_queries += 1
+    view, state = ep.view(), RoundState(executions, round_queries)
+    kw = {
+        "base": base,
+        "samples": samples,
+        "candidates": candidates,
+        "seed": seed,
+        "horizon": horizon,
+        "max_executions": cap,
+        "workload": schedule,
+        "attempt_weight": attempt_weight,
+    }
+    ref = RolloutPolicy(10.0, fast=False, prune=False, **kw).decide(state, view)
+    fast, prune = mode
+    got = RolloutPolicy(10.0, fast=fast, prune=prune, **kw).decide(state, view)
+    assert not any(ref.pruned)
+    assert (got.candidates, got.base, got.chosen) == (ref.candidates, ref.base, ref.chosen)
+    assert (got.base_value, got.chosen_value) == (ref.base_value, ref.chosen_value)
+    for v, r, pruned in zip(got.values, ref.values, got.pruned, strict=True):
+        if pruned:
+            assert got.chosen_value - TIE_MARGIN <= v <= r
+        else:
+            assert v == r
+
+
+@pytest.mark.parametrize("fast", [True, False])
+def test_pruning_abandons_candidates_and_keeps_every_decision(fast: bool) -> None:
+    """Whole episodes where branch and bound abandons many candidates (a sure expert,
+    small graphs): every decision is the reference's."""
+    setting = WorldSetting(8, "all-and", 0.8, 0.3, 3, 0.32, 0.0, 1.0)
+    horizon = horizon_for(setting)
+    seen = {"decisions": 0, "pruned": 0}
+
+    class Both:
+        """Decides with ``policy``, checking each decision against ``ref``'s."""
+
+        def __init__(self, policy: RolloutPolicy, ref: RolloutPolicy) -> None:
+            self.policy, self.ref = policy, ref
+
+        def next_query(self, state: RoundState, view: SelectionView) -> int | None:
+            d, r = self.policy.decide(state, view), self.ref.decide(state, view)
+            assert (d.chosen, d.chosen_value) == (r.chosen, r.chosen_value)
+            seen["pruned"] += sum(d.pruned)
+            seen["decisions"] += 1
+            return d.chosen
+
+        def stop_after_query(self, state: RoundState, view: SelectionView) -> bool:
+            return False
+
+    for k in range(3):
+        lt = LogicTrial(sample_trial(setting, 2, k))
+        ref = RolloutPolicy(10.0, samples=16, seed=1, fast=False, prune=False)
+        both = Both(RolloutPolicy(10.0, samples=16, seed=1, fast=fast), ref)
+        o = drive_policy(EvidenceEpisode(lt), both, horizon)
+        assert o.timesteps == o.queries + o.executions
+    decisions, pruned = seen["decisions"], seen["pruned"]
+    assert decisions >= 10 and pruned >= decisions  # more than one abandoned per decision
