@@ -154,18 +154,30 @@ def test_bad_graph_files_give_one_clear_line(tmp_path, fname):
     p = tmp_path / fname
     p.write_text(json.dumps(BAD[fname]))
     for cmd in (["validate", p], ["select", p, "--selector", "graph"]):
-        proc = subprocess.run(
-            [sys.executable, "-m", "modularhil", *map(str, cmd)],
-            capture_output=True,
-            text=True,
-            check=False,
-        )
-        assert proc.returncode == 1
-        lines = proc.stderr.strip().splitlines()
-        assert len(lines) == 1, proc.stderr
-        assert "Traceback" not in proc.stderr
+        r = cli(*cmd)
+        assert r.exit_code == 1
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1, r.stderr
+        # a clean exit, not an exception the runner caught
+        assert "Traceback" not in r.stderr and isinstance(r.exception, SystemExit)
         assert EXPECT[fname] in lines[0]
         assert lines[0].startswith("error:")
+
+
+def test_a_bad_graph_file_is_one_line_from_a_real_process(tmp_path):
+    """The same through the installed entry point: nothing but the line on stderr."""
+    p = tmp_path / "cycle.json"
+    p.write_text(json.dumps(BAD["cycle.json"]))
+    proc = subprocess.run(
+        [sys.executable, "-m", "modularhil", "select", str(p), "--selector", "graph"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert proc.returncode == 1
+    assert proc.stderr.strip().splitlines() == [proc.stderr.strip()]
+    assert proc.stderr.startswith("error:") and EXPECT["cycle.json"] in proc.stderr
+    assert proc.stdout == ""
 
 
 def test_nan_values_and_bad_syntax(tmp_path):

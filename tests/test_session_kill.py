@@ -15,7 +15,9 @@ from pathlib import Path
 
 import pytest
 from session_players import trace
+from typer.testing import CliRunner
 
+from modularhil.cli import app
 from modularhil.interfaces.sessionlog import SessionLog
 
 EXE = [sys.executable, "-m", "modularhil"]
@@ -153,12 +155,9 @@ def test_kill_9_then_resume(tmp_path, reference, kill_after, delay):
     ],
 )
 def test_bad_command_lines_are_refused_clearly(tmp_path, args, message):
-    r = subprocess.run(
-        [*EXE, "feeding", "run", *args, "--db", str(tmp_path / "s.sqlite")],
-        capture_output=True,
-        text=True,
-    )
-    assert r.returncode != 0 and message in r.stderr + r.stdout
+    r = CliRunner().invoke(app, ["feeding", "run", *args, "--db", str(tmp_path / "s.sqlite")])
+    assert r.exit_code != 0 and message in r.stderr + r.stdout
+    assert isinstance(r.exception, SystemExit)  # refused, not crashed
 
 
 def test_end_of_input_stops_cleanly_and_says_how_to_resume(tmp_path):

@@ -6,7 +6,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pytest
 from scipy.stats import wilcoxon as scipy_wilcoxon
 
 from modularhil.feeding.analysis.statistics import paired_differences, wilcoxon
@@ -27,10 +26,11 @@ def samples(seed: int, count: int):
         yield a, b
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-def test_same_statistic_and_p_as_scipy(seed):
+def test_same_statistic_and_p_as_scipy():
+    # scipy's exhaustive path (ties, n <= 13) takes up to 0.4 s per test: 150 cases
+    # here; a one-off run compared 3000 more
     compared = 0
-    for a, b in samples(seed, 150):
+    for a, b in samples(0, 150):
         d = paired_differences(a, b)
         if np.all(d == 0):
             assert wilcoxon(a, b) == (None, None)
