@@ -445,7 +445,7 @@ def recommend(
             "--beyond",
             help="Also consider the methods beyond the paper (the evidence-aware option, "
             "ValueOfInformation, HybridQuery, and a planner: the exact one up to N = 8, "
-            "the rollout up to N = 25).",
+            "the rollout up to N = 50).",
         ),
     ] = False,
     as_json: JsonOpt = False,

@@ -43,8 +43,8 @@ PLANNER_MAX_N = 8
 """Largest N (counting the state) the exact planner is ranked at (seconds per trial there)."""
 ROLLOUT_PLANNER = Method("planner", evidence=True, planner="rollout")
 """Beyond the paper: the rollout planner, the candidate planner beyond exact reach."""
-ROLLOUT_MAX_N = 25
-"""Largest N the rollout planner is ranked at (a tenth of a second per trial there)."""
+ROLLOUT_MAX_N = 50
+"""Largest N the rollout planner is ranked at (0.03-0.16 s per trial there)."""
 
 
 def planner_fits(world: WorldSetting) -> bool:
