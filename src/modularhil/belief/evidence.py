@@ -155,7 +155,10 @@ def cache_after(graph: ModuleGraph, item: Evidence) -> dict[int, bool]:
 def _without_answers_below(
     graph: ModuleGraph, cache: Mapping[int, bool], module: int
 ) -> dict[int, bool]:
-    """``cache`` less the answers that a new answer for ``module`` invalidates."""
+    """``cache`` less the answers that a new answer for ``module`` invalidates
+    (:func:`~modularhil.answers.record_answer`: every answer among its descendants)."""
+    if not cache:
+        return {}
     answered = np.zeros(len(graph.order), dtype=bool)
     answered[list(cache)] = True
     dropped = set(record_answer(module, graph.descendant_indices(module), answered))
@@ -215,6 +218,9 @@ def _unit_array(values: object, n: int, what: str) -> FloatArray:
 Plan = tuple[tuple[int, int], ...]
 """Modules to (re)compute in order, each with -1 (evaluate its gate) or its cached 0/1."""
 
+STEP_MEMO = 4096
+"""How many compiled execution steps a world keeps (cleared when full)."""
+
 
 @dataclass(frozen=True, slots=True)
 class Step:
@@ -242,6 +248,16 @@ def _cache_bits(cache: Mapping[int, bool]) -> tuple[int, int]:
         else:
             f |= 1 << k
     return t, f
+
+
+def _members(bits: int) -> list[int]:
+    """The indices of the set bits, ascending."""
+    out = []
+    while bits:
+        low = bits & -bits
+        out.append(low.bit_length() - 1)
+        bits ^= low
+    return out
 
 
 def _dominates(x: tuple[int, int], y: tuple[int, int]) -> bool:
@@ -277,6 +293,7 @@ class EvidenceLog:
         self._where: dict[tuple[object, ...], int] = {}
         self._valid = 0  # bit set of modules whose output row is valid after the last plan
         self._cache: Mapping[int, bool] = {}
+        self.replayed: Replay | None = None  # PackedWorld.replay's memo, reset by add
 
     def __len__(self) -> int:
         return len(self.items)
@@ -292,6 +309,7 @@ class EvidenceLog:
     def add(self, item: Evidence) -> Step:
         """Add ``item`` to the log; returns its step computed from scratch (for
         evaluating it on fresh fault vectors)."""
+        self.replayed = None
         key = item.key()
         fresh = self.world.compile(item)
         pos = self._where.get(key)
@@ -355,6 +373,38 @@ class EvidenceLog:
             self._append(it, count, key, self.world.compile(it))
 
 
+Term = tuple[tuple[int, ...] | None, bool, Plan, int, bool, bool, int]
+"""One item of a :class:`Replay` read row by row: (AND cone or None, blocked, plan,
+answered module or -1, own sense, agree sense, expert mode: 1 sure, 0 always wrong, -1
+noisy, -2 noisy with its deterministic part already in the clauses), as
+:meth:`PackedWorld.replay` builds it."""
+
+
+@dataclass(frozen=True, slots=True)
+class Replay:
+    """An evidence log flattened for :meth:`PackedWorld.loglik`, which the Metropolis
+    steps call many times per log.
+
+    In a region of AND gates a value is True iff every module of a set (its cone) is
+    correct, so each deterministic fact of an item says either "every module of this
+    set is correct" (a success; a True own output) or "some module of this set is
+    faulty" (a failure; a False own output). The conjunction of all the facts is one
+    AND over the union of the first kind (``correct``) and, for each fact of the second
+    kind, the set less those modules (``clauses``; a single module left is ``faulty``):
+    the same bits in far fewer operations. What remains (items with OR gates, the noise
+    terms of noisy answers) is read item by item in order (``terms``); the noise factors
+    do not depend on the vectors."""
+
+    correct: tuple[int, ...]  # modules every consistent vector has correct
+    faulty: tuple[int, ...]  # modules every consistent vector has faulty
+    clauses: tuple[tuple[int, ...], ...]  # sets with a fault in every consistent vector
+    never: bool  # no vector is consistent (an empty clause, a blocked success)
+    terms: tuple[Term, ...]
+    gain: tuple[float, ...]  # per noisy answer: log c - log(1 - c), times its count
+    base: float  # sum of count * log(1 - c): the log-likelihood if no answer agreed
+    reads: tuple[int, ...]  # the modules whose rows loglik reads
+
+
 @dataclass(frozen=True, slots=True)
 class Constraint:
     """A deterministic fact one evidence item states: ``kind`` of ``module`` must be ``value``.
@@ -403,8 +453,13 @@ class PackedWorld:
                 down[p] |= down[i]
         self.down = down  # bit set of i and its descendants
         self._parent_mask = [sum(1 << p for p in ps) for ps in self.parents]
+        self._not_and = sum(1 << i for i in range(n) if not self.is_and[i])
         self._log_c = [math.log(c) if c > 0 else -math.inf for c in self.expert]
         self._log_1mc = [math.log1p(-c) if c < 1 else -math.inf for c in self.expert]
+        # the same caches recur all episode long (every decision asks about each module
+        # under the answers then in effect): compile each execution's step once
+        self._leaf_steps: dict[tuple[int, int], Step] = {}
+        self._down_plans: dict[int, Plan] = {}
 
     def check(self, item: Evidence) -> None:
         """Reject items that name modules the graph does not have."""
@@ -425,16 +480,42 @@ class PackedWorld:
         """The step computing just what ``item``'s likelihood reads: the action (an
         execution) or the answered module's parents, the uncached modules above them,
         and the cached answers that bound them."""
-        cache = item.cache
         if isinstance(item, Executed):
-            todo = 1 << self.leaf
-            and_target = self.is_and[self.leaf] and self.leaf not in cache
-        else:
-            todo = self._parent_mask[item.module]
-            and_target = self.is_and[item.module]
-        cached = 0
-        for k in cache:
-            cached |= 1 << k
+            return self.leaf_step(item.cache)
+        m = item.module
+        return self._compile(_cache_bits(item.cache), self._parent_mask[m], self.is_and[m])
+
+    def leaf_step(self, cache: Mapping[int, bool]) -> Step:
+        """:meth:`compile` of an execution under ``cache`` (memoised: steps are immutable
+        and depend on the cache only)."""
+        return self.leaf_step_bits(_cache_bits(cache))
+
+    def leaf_step_bits(self, bits: tuple[int, int]) -> Step:
+        """:meth:`leaf_step` of the cache with these bits (modules cached True, False)."""
+        step = self._leaf_steps.get(bits)
+        if step is None:
+            if len(self._leaf_steps) >= STEP_MEMO:
+                self._leaf_steps.clear()
+            leaf = self.leaf
+            uncached = not ((bits[0] | bits[1]) >> leaf) & 1
+            step = self._compile(bits, 1 << leaf, self.is_and[leaf] and uncached)
+            self._leaf_steps[bits] = step
+        return step
+
+    def down_plan(self, module: int) -> Plan:
+        """``module`` and its descendants in topological order, every one evaluated."""
+        plan = self._down_plans.get(module)
+        if plan is None:
+            d = self.down[module]
+            plan = tuple((i, -1) for i in range(module, self.n) if (d >> i) & 1)
+            self._down_plans[module] = plan
+        return plan
+
+    def _compile(self, bits: tuple[int, int], todo: int, and_target: bool) -> Step:
+        """The step reading the modules in ``todo`` under the cache with ``bits``."""
+        true, false = bits
+        cached = true | false
+        parent_mask = self._parent_mask
         seen = 0
         while todo:  # highest index first: every parent comes later, each module once
             i = todo.bit_length() - 1
@@ -442,17 +523,13 @@ class PackedWorld:
             todo ^= bit
             seen |= bit
             if not cached & bit:
-                todo |= self._parent_mask[i] & ~seen
-        members: list[int] = []
-        while seen:
-            low = seen & -seen
-            members.append(low.bit_length() - 1)
-            seen ^= low
-        plan = tuple((i, -1 if i not in cache else int(cache[i])) for i in members)
-        cone = tuple(i for i, c in plan if c < 0)
-        if and_target and all(self.is_and[i] for i in cone):
-            return Step((), cone, any(c == 0 for _, c in plan))
-        return Step(plan)
+                todo |= parent_mask[i] & ~seen
+        cone = seen & ~cached
+        if and_target and not cone & self._not_and:
+            return Step((), tuple(_members(cone)), bool(seen & false))
+        return Step(
+            tuple((i, (true >> i) & 1 if (cached >> i) & 1 else -1) for i in _members(seen))
+        )
 
     def run(self, out: list[int], notz: Sequence[int], full: int, plan: Plan) -> None:
         """Apply ``plan`` to the output rows ``out``."""
@@ -541,25 +618,142 @@ class PackedWorld:
         return okb * np.where(row_to_bool(agree, width), c, 1.0 - c)
 
     # ---- all evidence --------------------------------------------------------------------
-    def loglik(self, notz: Sequence[int], full: int, width: int, log: EvidenceLog) -> FloatArray:
-        """Per-vector log-likelihood of all the evidence in ``log`` (-inf where impossible)."""
-        bad = 0
-        agrees: list[int] = []
-        gain: list[float] = []  # log c - log(1 - c), times the repeat count
-        base = 0.0  # sum of count * log(1 - c): the log-likelihood if no answer agreed
-        out = [0] * self.n
+    def replay(self, log: EvidenceLog) -> Replay:
+        """``log`` as a :class:`Replay` (memoised on the log until its next item)."""
+        if log.replayed is not None:
+            return log.replayed
+        terms: list[Term] = []
+        gain: list[float] = []
+        base = 0.0
+        correct: set[int] = set()
+        clauses: list[tuple[int, ...]] = []
+        never = False
+
+        def holds(cone: tuple[int, ...], sense: bool) -> None:
+            """The fact "AND over ``cone`` (of correct) is ``sense``"."""
+            if sense:
+                correct.update(cone)
+            else:
+                clauses.append(cone)
+
         for item, count, step in zip(log.items, log.counts, log.steps, strict=True):
-            ok, agree = self.item_bits(item, self.value(item, step, out, notz, full), notz, full)
-            bad |= ~ok & full
-            if agree is not None and isinstance(item, Answered):
-                m = item.module
-                agrees.append(agree)
+            cone = step.cone
+            if isinstance(item, Executed):
+                # the action's output must be the outcome; no noise
+                if cone is None:
+                    terms.append((None, False, step.plan, -1, item.success, True, 1))
+                elif step.blocked:
+                    never |= item.success
+                else:
+                    holds(cone, item.success)
+                continue
+            m = item.module
+            c = self.expert[m]
+            mode = 1 if c == 1.0 else 0 if c == 0.0 else -1  # sure, always wrong, noisy
+            own = item.value != item.differed
+            if mode < 0:
                 gain.append(count * (self._log_c[m] - self._log_1mc[m]))
                 base += count * self._log_1mc[m]
-        total = np.full(width, base)
+            if cone is None:
+                terms.append((None, False, step.plan, m, own, item.value, mode))
+                continue
+            if step.blocked:  # the gate is False: own output False, noise-free answer False
+                never |= own or (mode == 1 and item.value) or (mode == 0 and not item.value)
+            else:
+                holds((*cone, m), own)  # own output = the gate AND module m correct
+                if mode >= 0:  # the noise-free answer is (mode 1) or is not the given one
+                    holds(cone, item.value == (mode == 1))
+            if mode < 0:
+                terms.append((cone, step.blocked, (), m, own, item.value, -2))
+        # a clause's correct members cannot hold its fault: drop them
+        reduced = {tuple(j for j in cl if j not in correct) for cl in clauses}
+        # a noise term is only read where the facts hold (elsewhere the log-likelihood is
+        # -inf whatever it is, and each vector's sum of noise terms is its own column of
+        # the product), where its cone's correct members are correct: drop them too
+        terms = [
+            (tuple(j for j in t[0] if j not in correct), *t[1:])
+            if t[0] is not None and t[6] == -2
+            else t
+            for t in terms
+        ]
+        never |= () in reduced
+        faulty = sorted({cl[0] for cl in reduced if len(cl) == 1})
+        known = set(faulty)
+        rest = sorted(cl for cl in reduced if len(cl) > 1 and known.isdisjoint(cl))
+        reads = correct | known
+        for cl in rest:
+            reads.update(cl)
+        for cone, _, plan, m, _, _, _ in terms:
+            reads.update(cone if cone is not None else (i for i, c in plan if c < 0))
+            if m >= 0:
+                reads.add(m)
+        log.replayed = Replay(
+            tuple(sorted(correct)),
+            tuple(faulty),
+            tuple(rest),
+            never,
+            tuple(terms),
+            tuple(gain),
+            base,
+            tuple(sorted(reads)),
+        )
+        return log.replayed
+
+    def loglik(self, notz: Sequence[int], full: int, width: int, log: EvidenceLog) -> FloatArray:
+        """Per-vector log-likelihood of all the evidence in ``log`` (-inf where impossible).
+
+        The bits are those of :meth:`value` and :meth:`item_bits` item by item, read
+        from the :meth:`replay`: the conjunction of every item's consistent set."""
+        rep = self.replay(log)
+        if rep.never:
+            return np.full(width, -np.inf)
+        ok_all = full  # vectors consistent with every item so far
+        for j in rep.correct:
+            ok_all &= notz[j]
+        for j in rep.faulty:
+            ok_all &= ~notz[j]
+        for clause in rep.clauses:
+            if not ok_all:
+                break
+            every = full
+            for j in clause:
+                every &= notz[j]
+            ok_all &= ~every
+        if not ok_all:
+            return np.full(width, -np.inf)
+        agrees: list[int] = []
+        out = [0] * self.n
+        leaf, parents, is_and, state = self.leaf, self.parents, self.is_and, self.takes_state
+        for cone, blocked, plan, m, own_sense, agree_sense, mode in rep.terms:
+            if cone is not None:
+                if blocked:
+                    v = 0
+                else:
+                    v = full
+                    for j in cone:
+                        v &= notz[j]
+            else:
+                self.run(out, notz, full, plan)
+                v = out[leaf] if m < 0 else gate_value(is_and[m], state[m], parents[m], out, full)
+            if m < 0:  # an execution: its output is the outcome
+                ok_all &= v if own_sense else ~v
+                continue
+            agree = v if agree_sense else ~v & full  # the noise-free answer is the given one
+            if mode == -2:
+                agrees.append(agree)
+                continue
+            own = v & notz[m]
+            ok_all &= own if own_sense else ~own
+            if mode > 0:
+                ok_all &= agree
+            elif mode == 0:
+                ok_all &= ~agree
+            else:
+                agrees.append(agree)
+        total = np.full(width, rep.base)
         if agrees:
-            total += np.asarray(gain) @ rows_to_bool(agrees, width)
-        return np.where(row_to_bool(bad, width), -np.inf, total)
+            total += np.asarray(rep.gain) @ rows_to_bool(agrees, width)
+        return np.where(row_to_bool(~ok_all & full, width), -np.inf, total)
 
     def violations(
         self, notz: Sequence[int], full: int, log: EvidenceLog
@@ -594,6 +788,50 @@ class PackedWorld:
 
 
 # ---- what both beliefs share ------------------------------------------------------------
+
+
+def _cone_rows(
+    cone: tuple[int, ...],
+    ks: list[int],
+    mods: list[int],
+    notz: Sequence[int],
+    full: int,
+    fixed: list[int],
+    flipped: list[int],
+) -> None:
+    """For the modules ``mods[k]`` (k in ``ks``) asked under the AND ``cone``: the
+    action's output if the answer makes the module output its gate (its own row is
+    then all ones: the AND of the rest of the cone) and if it makes it output False
+    (0 if it is in the cone), into ``fixed[k]`` and ``flipped[k]``."""
+    pos = {j: i for i, j in enumerate(cone)}
+    inside = [k for k in ks if mods[k] in pos]
+    every = full
+    for j in cone:
+        every &= notz[j]
+    for k in ks:
+        if mods[k] not in pos:
+            fixed[k] = flipped[k] = every
+    if not inside:
+        return
+    if len(inside) < 3:  # directly: one AND per cone member each
+        for k in inside:
+            rest, m = full, mods[k]
+            for j in cone:
+                if j != m:
+                    rest &= notz[j]
+            fixed[k] = rest
+        return
+    # the AND of the cone less one member: the prefix before it and the suffix after it
+    n = len(cone)
+    prefix = [full] * (n + 1)
+    for i, j in enumerate(cone):
+        prefix[i + 1] = prefix[i] & notz[j]
+    suffix = [full] * (n + 1)
+    for i in range(n - 1, -1, -1):
+        suffix[i] = suffix[i + 1] & notz[cone[i]]
+    for k in inside:
+        i = pos[mods[k]]
+        fixed[k] = prefix[i] & suffix[i + 1]
 
 
 class BeliefRecord:
@@ -648,28 +886,59 @@ class PackedBelief(BeliefRecord):
     """A weighted set of fault vectors stored as bit rows, replayed with known answer
     values (the common part of :class:`ExactBelief` and :class:`SampledBelief`).
 
-    Subclasses set ``world``, ``_notz`` (row i: vectors with module i correct),
-    ``_full`` (all ``_width`` bits set) and ``_evidence``, and implement
-    :meth:`_weights` and :meth:`fault_probability`.
+    Subclasses set ``world``, ``_notz`` (row i: vectors with module i correct; a new
+    list whenever the vectors change, never changed in place), ``_full`` (all
+    ``_width`` bits set) and ``_evidence``, and implement :meth:`_weights` and
+    :meth:`fault_probability`.
     """
 
     _notz: list[int]
     _full: int
     _width: int
+    # memo of the current cache, keyed by the last evidence item (items are immutable)
+    _current_item: Evidence | None = None
+    _current: Mapping[int, bool] = MappingProxyType({})
+    # memo of every output row under a cache: (the _notz list it was computed from,
+    # the cache's bits, the rows)
+    _base: tuple[list[int], tuple[int, int], list[int]] | None = None
 
     def _weights(self) -> FloatArray:
         """Posterior weight of every stored vector (summing to 1)."""
         raise NotImplementedError
 
+    def _uniform(self) -> bool:
+        """Whether every weight is exactly 1 / ``_width`` with ``_width`` a power of two:
+        then a weighted sum over the set bits of a row is exactly its popcount over
+        ``_width`` (every partial sum is a multiple of a power of two), whatever the
+        summation order."""
+        return False
+
+    def _mass(self, row: int) -> float:
+        """Total weight of the vectors whose bit is set in ``row``."""
+        if self._uniform():
+            return row.bit_count() / self._width
+        return float(self._weights()[row_to_bool(row, self._width)].sum())
+
+    def _current_cache(self) -> Mapping[int, bool]:
+        """:attr:`current_cache`, memoised (the caller must not change it)."""
+        if not self._evidence:
+            return MappingProxyType({})
+        last = self._evidence[-1]
+        if last is not self._current_item:
+            self._current = cache_after(self.world.graph, last)
+            self._current_item = last
+        return self._current
+
     @property
     def current_cache(self) -> dict[int, bool]:
         """The answers in effect after the last evidence item (none before any)."""
-        if not self._evidence:
-            return {}
-        return cache_after(self.world.graph, self._evidence[-1])
+        return dict(self._current_cache())
 
-    def _resolve_cache(self, cache: Mapping[int, bool] | None) -> dict[int, bool]:
-        c = self.current_cache if cache is None else _check_cache(cache, "cache")
+    def _resolve_cache(self, cache: Mapping[int, bool] | None) -> Mapping[int, bool]:
+        """``cache`` checked, or the current one (neither to be changed by the caller)."""
+        if cache is None:
+            return self._current_cache()
+        c = _check_cache(cache, "cache")
         for k in c:
             if not 0 <= k < self.world.n:
                 raise ValueError(f"cached module {k} out of range 0..{self.world.n - 1}")
@@ -686,14 +955,42 @@ class PackedBelief(BeliefRecord):
                 p[i] = 1.0 if row else 0.0
         return p
 
-    def success_probability(self, cache: Mapping[int, bool] | None = None) -> float:
-        """Posterior probability that executing now, with ``cache`` in effect, succeeds."""
-        c = self._resolve_cache(cache)
-        row = self.world.item_value(Executed(True, c), self._notz, self._full)
+    def _leaf_row(self, cache: Mapping[int, bool], notz: Sequence[int]) -> int:
+        """The action's output row under ``cache`` for the fault rows ``notz``."""
+        w, full = self.world, self._full
+        step = w.leaf_step(cache)
+        if step.cone is not None:
+            if step.blocked:
+                return 0
+            v = full
+            for j in step.cone:
+                v &= notz[j]
+            return v
+        out = [0] * w.n
+        w.run(out, notz, full, step.plan)
+        return out[w.leaf]
+
+    def _probability(self, row: int) -> float:
+        """The weight of ``row``'s vectors, certain rows exactly."""
         if row == 0 or row == self._full:
             return 1.0 if row else 0.0
-        hit = row_to_bool(row, self._width)
-        return float(min(1.0, max(0.0, float(self._weights()[hit].sum()))))
+        return self._mass(row)
+
+    def success_probability(self, cache: Mapping[int, bool] | None = None) -> float:
+        """Posterior probability that executing now, with ``cache`` in effect, succeeds."""
+        row = self._leaf_row(self._resolve_cache(cache), self._notz)
+        return float(min(1.0, max(0.0, self._probability(row))))
+
+    def _outputs(self, cache: Mapping[int, bool]) -> list[int]:
+        """Every module's output row under ``cache`` (memoised while the vectors and the
+        cache stay the same; the caller must not change it)."""
+        key = _cache_bits(cache)
+        memo = self._base
+        if memo is not None and memo[0] is self._notz and memo[1] == key:
+            return memo[2]
+        out = self.world.forward(self._notz, self._full, cache)
+        self._base = (self._notz, key, out)
+        return out
 
     def success_if_asked(self, module: int, cache: Mapping[int, bool] | None = None) -> float:
         """Posterior probability that an execution succeeds right after asking ``module``
@@ -703,23 +1000,62 @@ class PackedBelief(BeliefRecord):
         correct; a flipped one (probability 1 - c_expert) is counted as a False output,
         which slightly undercounts flips that happen to turn a False gate into True.
         """
-        if not 0 <= module < self.world.n:
-            raise ValueError(f"module {module} out of range 0..{self.world.n - 1}")
-        c = _without_answers_below(self.world.graph, self._resolve_cache(cache), module)
-        c.pop(module, None)
-        w = self._weights()
-        ce = float(self.world.expert[module])
+        return float(self.success_if_asked_many([module], cache)[0])
 
-        def success(row_i: int) -> float:
-            notz = list(self._notz)
-            notz[module] = row_i
-            leaf = self.world.forward(notz, self._full, c)[self.world.leaf]
-            if leaf == 0 or leaf == self._full:
-                return 1.0 if leaf else 0.0
-            return float(w[row_to_bool(leaf, self._width)].sum())
+    def success_if_asked_many(
+        self,
+        modules: Sequence[int] | npt.NDArray[np.integer],
+        cache: Mapping[int, bool] | None = None,
+    ) -> FloatArray:
+        """:meth:`success_if_asked` of every module in ``modules``, the same numbers.
 
-        fixed = success(self._full)
-        return fixed if ce >= 1.0 else ce * fixed + (1.0 - ce) * success(0)
+        Only what an answer can change is evaluated: in a region of AND gates the
+        action's cone (:class:`Step`; the modules asked under the same cone share its
+        AND, less one module each, by prefix and suffix ANDs), else the module and its
+        descendants, the rest read from the outputs under ``cache`` (an answer drops
+        only the answers below it).
+        """
+        w = self.world
+        mods = [int(m) for m in modules]
+        for m in mods:
+            if not 0 <= m < w.n:
+                raise ValueError(f"module {m} out of range 0..{w.n - 1}")
+        base = self._resolve_cache(cache)
+        t, f = _cache_bits(base)
+        full, notz = self._full, self._notz
+        fixed_rows = [0] * len(mods)
+        flipped_rows = [0] * len(mods)
+        by_cone: dict[tuple[int, ...], list[int]] = {}
+        outputs: list[int] | None = None
+        for k, m in enumerate(mods):
+            down = w.down[m]
+            # the answer drops the answers below it; its own old answer gives way to it
+            step = w.leaf_step_bits((t & ~down, f & ~down))
+            if step.cone is not None:
+                if not step.blocked:  # else both rows stay 0
+                    by_cone.setdefault(step.cone, []).append(k)
+                continue
+            if outputs is None:
+                outputs = self._outputs(base)
+            plan = w.down_plan(m)
+            rows = list(notz)
+            for sense, store in ((full, fixed_rows), (0, flipped_rows)):
+                if sense == 0 and w.expert[m] >= 1.0:
+                    continue
+                out = list(outputs)
+                rows[m] = sense
+                w.run(out, rows, full, plan)
+                store[k] = out[w.leaf]
+        for cone, ks in by_cone.items():
+            _cone_rows(cone, ks, mods, notz, full, fixed_rows, flipped_rows)
+        result = np.empty(len(mods))
+        for k, m in enumerate(mods):
+            ce = float(w.expert[m])
+            fixed = self._probability(fixed_rows[k])
+            result[k] = (
+                fixed if ce >= 1.0 else ce * fixed + (1.0 - ce) * self._probability(flipped_rows[k])
+            )
+        return result
 
     def answer_validity(self, cache: Mapping[int, bool] | None = None) -> dict[int, float]:
         """For every cached answer (default: those in effect now), the posterior probability

@@ -30,8 +30,13 @@ class ValueOfInformation(ModuleSelector):
             )
         now = belief.success_probability()
         gain = np.full(len(view), np.nan)
-        for i in np.flatnonzero(view.candidates):
-            gain[i] = belief.success_if_asked(int(i)) - now
+        candidates = np.flatnonzero(view.candidates)
+        many = getattr(belief, "success_if_asked_many", None)
+        if many is not None:  # the same numbers, the shared work done once
+            gain[candidates] = many(candidates) - now
+        else:
+            for i in candidates:
+                gain[i] = belief.success_if_asked(int(i)) - now
         with np.errstate(divide="ignore", invalid="ignore"):
             per_cost = np.where(view.cost > 0, gain / view.cost, np.where(gain > 0, np.inf, 0.0))
         return masked(per_cost, view.candidates)
