@@ -869,9 +869,32 @@ class BeliefRecord:
         """Condition on an answer or an execution outcome (:meth:`update`)."""
         self.update(evidence)
 
+    # the last posterior view: (the evidence list, what it was made from, the view)
+    _view_memo: tuple[list[Evidence], tuple[object, ...], SelectionView] | None = None
+
     def view(self, view: SelectionView) -> SelectionView:
-        """:func:`~modularhil.belief.posterior.posterior_view` of ``view``."""
-        return posterior_view(view, self)
+        """:func:`~modularhil.belief.posterior.posterior_view` of ``view``.
+
+        Remembered until the evidence or the view's contents change: a recovery loop
+        asks for the view again after a query (should it stop?) and before the next
+        one (which module?), with nothing observed in between."""
+        ev = self._evidence
+        key = (
+            len(ev),
+            view.t,
+            view.names,
+            view.asked.tobytes(),
+            view.confidence.tobytes(),
+            view.cost.tobytes(),
+            view.is_and.tobytes(),
+            view.expert_confidence.tobytes(),
+        )
+        memo = self._view_memo
+        if memo is not None and memo[0] is ev and memo[1] == key:
+            return memo[2]
+        out = posterior_view(view, self)
+        self._view_memo = (ev, key, out)
+        return out
 
     def success_now(self) -> float:
         """P(executing now succeeds | evidence), with the answers now in effect."""

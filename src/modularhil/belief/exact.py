@@ -10,6 +10,7 @@ default world (3 modules at 0.1, the rest at 1.0) needs 8 vectors at any N.
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 import numpy.typing as npt
@@ -44,15 +45,28 @@ def enumerate_faults(
         )
     width = 1 << k
     full = (1 << width) - 1
-    rows = np.arange(width, dtype=np.int64)
     faulty = [full if fp[i] >= 1.0 else 0 for i in range(world.n)]
+    patterns = _bit_patterns(k)
     prior_w = np.ones(1)
     for j, i in enumerate(free):
-        bits = ((rows >> j) & 1).astype(bool)
-        faulty[int(i)] = int.from_bytes(np.packbits(bits, bitorder="little").tobytes(), "little")
-        # bit j of the row index is module i: kron puts the new bit above the old ones
-        prior_w = np.kron(np.array([1.0 - fp[i], fp[i]]), prior_w)
+        faulty[int(i)] = patterns[j]
+        # bit j of the row index is module i: the new bit goes above the old ones (the
+        # Kronecker product [1 - p, p] x prior_w, each entry the same one product)
+        f = fp[i]
+        prior_w = np.concatenate(((1.0 - f) * prior_w, f * prior_w))
     return free, faulty, prior_w
+
+
+@lru_cache(maxsize=32)
+def _bit_patterns(k: int) -> tuple[int, ...]:
+    """For each j < k, the row of the 2^k vectors with bit j of their index set: which
+    vectors have the j-th uncertain module faulty (the same for every graph)."""
+    rows = np.arange(1 << k, dtype=np.int64)
+    out = []
+    for j in range(k):
+        bits = ((rows >> j) & 1).astype(bool)
+        out.append(int.from_bytes(np.packbits(bits, bitorder="little").tobytes(), "little"))
+    return tuple(out)
 
 
 class ExactBelief(PackedBelief):

@@ -121,6 +121,7 @@ class FilteredBelief(BeliefRecord):
         new._values = dict(self._values)
         new._out = list(self._out)
         new._evidence = list(self._evidence)
+        new._view_memo = None
         return new
 
     @property
@@ -233,6 +234,7 @@ class FilteredBelief(BeliefRecord):
     def _apply_answer(
         self, m: int, answer: int, possible: int, mass: float, weights: FloatArray | None
     ) -> None:
+        self._view_memo = None  # changed without new evidence (a planner's branch)
         self._alive = possible
         self._alive_mass *= mass
         if weights is not None:
@@ -246,6 +248,7 @@ class FilteredBelief(BeliefRecord):
 
     def _apply_execution(self, success: bool) -> float:
         """Condition on an execution outcome; returns its probability (0: unchanged)."""
+        self._view_memo = None
         leaf = self._out[self.world.leaf]
         row = (leaf if success else ~leaf & self._full) & self._alive
         p = self._mass(row) if row != self._alive else 1.0
