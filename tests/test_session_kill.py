@@ -32,6 +32,8 @@ ARGS = [
     "always",
     "--seed",
     "3",
+    "--bites",
+    "3",
 ]
 
 
