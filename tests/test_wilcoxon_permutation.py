@@ -10,12 +10,17 @@ from scipy.stats import wilcoxon as scipy_wilcoxon
 
 from modularhil.feeding.analysis.statistics import paired_differences, wilcoxon
 
+BOUNDARY = (12, 13, 14, 15, 12, 13, 14, 15)
+"""Sizes around scipy's switch from the exhaustive path (n <= 13) to the normal one."""
+
 
 def samples(seed: int, count: int):
-    """Tie-heavy paired samples like a study's: bite fractions, Likert scores, means."""
+    """Tie-heavy paired samples like a study's: bite fractions, Likert scores, means;
+    ``count`` of n <= 11, then the boundary sizes (scipy's exhaustive path costs
+    about 0.6-0.9 s at n = 12-13, so those are few)."""
     rng = np.random.default_rng(seed)
-    for i in range(count):
-        n = int(rng.integers(1, 16))
+    sizes = [int(rng.integers(1, 12)) for _ in range(count)] + list(BOUNDARY)
+    for i, n in enumerate(sizes):
         kind = i % 3
         if kind == 0:  # fractions of 5 bites
             a, b = rng.integers(0, 6, n) / 5, rng.integers(0, 6, n) / 5
@@ -27,10 +32,9 @@ def samples(seed: int, count: int):
 
 
 def test_same_statistic_and_p_as_scipy():
-    # scipy's exhaustive path (ties, n <= 13) takes up to 0.4 s per test: 150 cases
-    # here; a one-off run compared 3000 more
+    # a one-off run compared 3000 more cases of every size up to 15
     compared = 0
-    for a, b in samples(0, 150):
+    for a, b in samples(0, 110):
         d = paired_differences(a, b)
         if np.all(d == 0):
             assert wilcoxon(a, b) == (None, None)
@@ -40,7 +44,7 @@ def test_same_statistic_and_p_as_scipy():
         expected = (float(res.statistic), None if math.isnan(p) else p)
         assert wilcoxon(a, b) == expected, (a, b)  # exactly, not approximately
         compared += 1
-    assert compared > 120
+    assert compared > 90
 
 
 def test_repeated_tests_are_remembered():
