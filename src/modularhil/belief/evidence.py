@@ -238,6 +238,16 @@ class Step:
     cone: tuple[int, ...] | None = None
     blocked: bool = False
 
+    def cone_row(self, notz: Sequence[int], full: int) -> int:
+        """The value of a ``cone`` step: the AND of "correct" over the cone (0 if
+        ``blocked``)."""
+        if self.blocked:
+            return 0
+        v = full
+        for j in self.cone or ():
+            v &= notz[j]
+        return v
+
 
 def _cache_bits(cache: Mapping[int, bool]) -> tuple[int, int]:
     """(bit set of modules cached True, bit set of modules cached False)."""
@@ -551,12 +561,7 @@ class PackedWorld:
     ) -> int:
         """Run ``step`` and return the row ``item`` reads (action output or answer gate)."""
         if step.cone is not None:
-            if step.blocked:
-                return 0
-            v = full
-            for j in step.cone:
-                v &= notz[j]
-            return v
+            return step.cone_row(notz, full)
         self.run(out, notz, full, step.plan)
         if isinstance(item, Executed):
             return out[self.leaf]
@@ -983,12 +988,7 @@ class PackedBelief(BeliefRecord):
         w, full = self.world, self._full
         step = w.leaf_step(cache)
         if step.cone is not None:
-            if step.blocked:
-                return 0
-            v = full
-            for j in step.cone:
-                v &= notz[j]
-            return v
+            return step.cone_row(notz, full)
         out = [0] * w.n
         w.run(out, notz, full, step.plan)
         return out[w.leaf]
