@@ -47,6 +47,13 @@ def test_planner_for_plays_what_the_method_names() -> None:
     assert isinstance(forced, RolloutPolicy) and forced.seed == 3
     exact = Method("planner", evidence=True, planner="exact")
     assert isinstance(planner_for(exact, big), PlannerPolicy)
+    # a price on failed attempts keys every belief by the time: exact planning reaches less
+    mid = WorldSetting(9, "all-and", 0.7, 0.4)
+    assert isinstance(planner_for(auto, mid), PlannerPolicy)
+    priced = planner_for(auto, mid, attempt_weight=1.0)
+    assert isinstance(priced, RolloutPolicy) and priced.attempt_weight == 1.0
+    small_priced = planner_for(auto, small, attempt_weight=1.0)
+    assert isinstance(small_priced, PlannerPolicy) and small_priced.attempt_weight == 1.0
 
 
 def test_play_world_plays_the_rollout_beyond_exact_reach_seeded_by_the_run() -> None:

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from itertools import product
+from itertools import pairwise, product
 
 import numpy as np
 import pytest
@@ -50,9 +50,12 @@ Particle = tuple[tuple[bool, ...], dict[int, bool], float]
 
 
 class Expectimin:
-    """The optimal objective E[Query Cost] + w * E[Task Cost] by plain recursion."""
+    """The optimal objective E[Query Cost] + w * E[Task Cost] + a * E[Failed Attempts]
+    by plain recursion (every action tried at every step, nothing pruned)."""
 
-    def __init__(self, graph: ModuleGraph, horizon: int, task_weight: float) -> None:
+    def __init__(
+        self, graph: ModuleGraph, horizon: int, task_weight: float, attempt_weight: float = 0.0
+    ) -> None:
         names = list(graph.order)  # topological: every parent comes before its children
         index = {name: i for i, name in enumerate(names)}
         mods = [graph.module(name) for name in names]
@@ -79,6 +82,7 @@ class Expectimin:
             self.below.append(seen)
         self.horizon = horizon
         self.w = task_weight
+        self.a = attempt_weight
         self.reveal = graph.observations == "answers-reveal-inputs"
         self.root: list[Particle] = []
         for ok in product((True, False), repeat=self.n):
@@ -114,7 +118,8 @@ class Expectimin:
         if not failing:
             return 0.0  # executing now succeeds surely; no value is below 0
         options = []
-        options.append(self._value(failing, t + 1))  # execute: successes end at cost 0
+        # execute: successes end at cost 0, each failing world pays a failed attempt
+        options.append(self.a * sum(p for *_, p in failing) + self._value(failing, t + 1))
         for m in range(self.n):
             seen: dict[object, list[Particle]] = {}
             for ok, cache, p in particles:
@@ -486,3 +491,64 @@ def test_lookahead_beats_execute_and_stop_at_a_low_weight(lookahead: int) -> Non
     policy = PlannerPolicy(0.5, lookahead=lookahead, horizon=4)
     m = expected_metrics(g, lambda lt: play_planned(lt, policy, 4))
     assert _objective(m, 0.5) <= 0.5 * 0.4 + TOL
+
+
+# ---- 5. a price on failed attempts ----------------------------------------------------------
+
+PRICES = (0.05, 0.5, 3.0)
+
+
+@settings(max_examples=80)
+@given(small_cases(), st.sampled_from(PRICES))
+def test_priced_planner_optimum_matches_the_reference(
+    case: tuple[ModuleGraph, int, float], price: float
+) -> None:
+    """With a price on failed attempts the planner is still the optimum: the plain
+    recursion prices every failing execution and tries every question, even one that
+    tells nothing (marking time by asking can beat failing)."""
+    graph, horizon, w = case
+    v = ExactPlanner(graph, horizon, w, attempt_weight=price).solve()
+    best = Expectimin(graph, horizon, w, price).optimum()
+    assert v.objective == pytest.approx(best, abs=TOL)
+    total = v.query_cost + w * v.task_cost + price * v.failed_attempts
+    assert v.objective == pytest.approx(total, abs=TOL)
+
+
+@settings(max_examples=40)
+@given(small_cases(experts=(1.0,)))
+def test_a_dearer_attempt_never_buys_more_failed_attempts(
+    case: tuple[ModuleGraph, int, float],
+) -> None:
+    """For optimal policies at prices a < b: f(a) + a g(a) <= f(b) + a g(b) and
+    f(b) + b g(b) <= f(a) + b g(a), so (b - a)(g(b) - g(a)) <= 0."""
+    graph, horizon, w = case
+    fa = [
+        ExactPlanner(graph, horizon, w, attempt_weight=a).solve().failed_attempts
+        for a in (0.0, 0.2, 1.0, 5.0)
+    ]
+    for lo, hi in pairwise(fa):
+        assert hi <= lo + TOL
+
+
+@pytest.mark.parametrize("observations", OBSERVATION_MODELS)
+def test_engine_plays_the_priced_planner_value(observations: str) -> None:
+    for n, structure in ((4, "all-and"), (5, "and-then-or")):
+        g = _trial_graph(n, structure, observations=observations)
+        horizon = 2 * n
+        for price in (0.3, 2.0):
+            v = ExactPlanner(g, horizon, 3.0, attempt_weight=price).solve()
+            free = ExactPlanner(g, horizon, 3.0).solve()
+            assert v.failed_attempts <= free.failed_attempts + TOL
+            policy = PlannerPolicy(3.0, lookahead=None, horizon=horizon, attempt_weight=price)
+            m = expected_metrics(g, lambda lt, p=policy, h=horizon: play_planned(lt, p, h))
+            for key in ("query_cost", "task_cost", "failed_attempts"):
+                assert m[key] == pytest.approx(getattr(v, key), abs=TOL), (n, price, key)
+
+
+def test_a_bad_price_is_refused() -> None:
+    g = _trial_graph(3, "all-and")
+    for bad in (-1.0, math.inf, math.nan):
+        with pytest.raises(ValueError, match="attempt_weight"):
+            ExactPlanner(g, 4, 1.0, attempt_weight=bad)
+        with pytest.raises(ValueError, match="attempt_weight"):
+            PlannerPolicy(1.0, attempt_weight=bad)

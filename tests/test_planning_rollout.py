@@ -303,7 +303,11 @@ def test_a_price_on_failed_attempts_enters_the_value_and_the_cli() -> None:
     assert r.exit_code == 0, r.output
     assert json.loads(r.output)["setting"]["rollout"]["attempt_weight"] == 1.0
     exact = runner.invoke(app, [*base, "--modules", "5", "--attempt-weight", "1"])
-    assert exact.exit_code != 0 and "rollout planner only" in exact.output
+    assert exact.exit_code == 0, exact.output
+    setting = json.loads(exact.output)["setting"]
+    assert setting["planner"] == "exact" and setting["attempt_weight"] == 1.0
+    paper = runner.invoke(app, ["simulate", "--trials", "2", "--attempt-weight", "1"])
+    assert paper.exit_code != 0 and "--selector planner only" in paper.output
 
 
 def query_times(rng: np.random.Generator, t: int) -> tuple[int, ...]:

@@ -184,8 +184,9 @@ def simulate(
         float,
         typer.Option(
             min=0.0,
-            help="The rollout planner's price of each failed attempt, in query-cost units "
-            "(0: executions are free tests; the exact planner has no such price).",
+            help="The planner's price of each failed attempt, in query-cost units "
+            "(0: executions are free tests). With a price the exact planner keys every "
+            "belief by the time left, which makes it slower.",
         ),
     ] = 0.0,
     as_json: JsonOpt = False,
@@ -255,11 +256,8 @@ def simulate(
         if planned
         else None
     )
-    if attempt_weight and not isinstance(policy, RolloutPolicy):
-        raise fail(
-            "--attempt-weight prices failed attempts in the rollout planner only "
-            "(--planner rollout, or auto beyond exact planning's reach)"
-        )
+    if attempt_weight and not planned:
+        raise fail("--attempt-weight prices failed attempts in --selector planner only")
     tic = time.perf_counter()
     parts: list[dict[str, Any]] = []
     with progress_bar() as bar:
@@ -303,6 +301,7 @@ def simulate(
             setting["rollout"] = policy.describe()
         else:
             setting["planner"] = "exact"
+            setting["attempt_weight"] = attempt_weight
     if as_json:
         typer.echo(json.dumps({"setting": setting, "metrics": stats, "trials": trials}, indent=2))
         return

@@ -6,7 +6,7 @@ the episode), until the horizon T. Its state is the robot's belief
 (:class:`~modularhil.belief.filtered.FilteredBelief`, under the graph's declared
 observation model) and the time left. :class:`ExactPlanner` minimises
 
-    E[Query Cost] + task_weight * E[Task Cost]
+    E[Query Cost] + task_weight * E[Task Cost] (+ attempt_weight * E[Failed Attempts])
 
 by backward induction over every reachable belief (memoised: two histories that
 leave the same belief and the same time share one value). The Task Cost
@@ -90,6 +90,12 @@ class ExactPlanner:
     graph's at t = 0); ``prior``/``expert``/``observations``: as for
     :class:`~modularhil.belief.filtered.FilteredBelief`. ``max_states`` bounds the
     memo: past it, :class:`PlanningTooLarge` is raised (say where exact planning stops).
+
+    ``attempt_weight``: the price of each failed attempt in query-cost units (0: an
+    execution is a free test). With a price, giving up is no longer free either (it
+    executes, failing, until the clock runs out), so every belief is solved with the
+    time in its key, and a question that tells nothing is an option too: when it costs
+    less than a failed attempt, the optimum marks time by asking rather than failing.
     """
 
     def __init__(
@@ -103,11 +109,15 @@ class ExactPlanner:
         observations: str | None = None,
         max_states: int = 2_000_000,
         lookahead: int | None = None,
+        attempt_weight: float = 0.0,
     ) -> None:
         if horizon < 0:
             raise ValueError(f"horizon must be >= 0, got {horizon}")
         if not task_weight >= 0 or math.isinf(task_weight):
             raise ValueError(f"task_weight must be a finite number >= 0, got {task_weight}")
+        if not attempt_weight >= 0 or math.isinf(attempt_weight):
+            raise ValueError(f"attempt_weight must be a finite number >= 0, got {attempt_weight}")
+        self.attempt_weight = float(attempt_weight)
         self.graph = graph
         self.horizon = int(horizon)
         self.task_weight = float(task_weight)
@@ -121,7 +131,8 @@ class ExactPlanner:
         self.max_states = max_states
         self._memo: dict[tuple[object, ...], PlanValue] = {}  # keyed by (t, belief)
         self._free: dict[tuple[object, ...], PlanValue] = {}  # no horizon, keyed by belief
-        self._acyclic = all(self._sure)
+        # without a horizon only with free attempts: a priced give-up depends on the time
+        self._acyclic = all(self._sure) and self.attempt_weight == 0.0
         if lookahead is not None and lookahead < 1:
             raise ValueError(f"lookahead must be >= 1 (or None: exact), got {lookahead}")
         self.lookahead = lookahead
@@ -174,7 +185,8 @@ class ExactPlanner:
             return PlanValue(self.task_weight, 0.0, 1.0, 0.0, None)
         if d <= 0:
             fail = 1.0 - belief.success_probability()
-            return PlanValue(self.task_weight * fail, 0.0, fail, fail, None, 1)
+            obj = (self.task_weight + self.attempt_weight) * fail
+            return PlanValue(obj, 0.0, fail, fail, None, 1)
         key = (t, d, belief.key())
         hit = self._memo.get(key)
         if hit is None:
@@ -222,12 +234,21 @@ class ExactPlanner:
         def bar() -> float:
             return best.objective - 1e-12 if best is not None else beta
 
+        price = self.attempt_weight
         if p_ok > 0.0:
             pf = 1.0 - p_ok
-            after = self._next(failed, t, d, bar() / pf)
-            if after.exact and pf * after.objective < bar():
+            after = self._next(failed, t, d, bar() / pf - price)
+            if after.exact and pf * (after.objective + price) < bar():
                 obj, qc, tc, fa, g, gs = after.scaled(pf, 1.0)
+                obj += pf * price
                 best = PlanValue(obj, qc, tc, fa, None, 1 + after.depth, True, g, gs)
+        elif price > 0.0:
+            # A priced certain failure is a step like any other: it costs the price and
+            # leaves the same belief one timestep later (the memo is keyed by the time).
+            after = self._next(failed, t, d, bar() - price)
+            if after.exact and after.objective + price < bar():
+                obj, qc, tc, fa, g, gs = after.scaled(1.0, 1.0)
+                best = PlanValue(obj + price, qc, tc, fa, None, 1 + after.depth, True, g, gs)
         elif self.task_weight < bar():
             # Executing a certain failure tells nothing, but it is how a robot gives up:
             # it costs no query and the clock runs out. It is worth the task weight
@@ -237,15 +258,18 @@ class ExactPlanner:
         here = belief.key()
         options = []
         cached = set(belief.cached)
+        stall = price > 0.0  # a question that tells nothing may beat a failed attempt
         for m, q in enumerate(self.costs):
-            if m in cached and self._sure[m]:
+            if not stall and m in cached and self._sure[m]:
                 # A noise-free expert answers a cached module as before (its inputs are
                 # unchanged: an answer drops every cached one below it), so asking
                 # again tells nothing and only drops the answers below it.
                 continue
             branches = belief.answer_branches(m)
-            if len(branches) == 1 and (
-                branches[0].belief.key() == here or belief.same_outputs(branches[0].belief)
+            if (
+                not stall
+                and len(branches) == 1
+                and (branches[0].belief.key() == here or belief.same_outputs(branches[0].belief))
             ):
                 # An answer known in advance that changes no output: it tells nothing,
                 # and the answers it drops below it can only lower outputs.

@@ -23,7 +23,8 @@ class PlannerPolicy:
 
     ``horizon``: the episode's T (default 2N, N counting the state, as in the
     synthetic study); ``lookahead``: steps of lookahead (None: exact);
-    ``max_states``: the exact planner's budget per episode.
+    ``max_states``: the exact planner's budget per episode; ``attempt_weight``: the
+    price of each failed attempt (:class:`~modularhil.planning.exact.ExactPlanner`).
     """
 
     def __init__(
@@ -32,10 +33,14 @@ class PlannerPolicy:
         lookahead: int | None = 2,
         horizon: int | None = None,
         max_states: int = 2_000_000,
+        attempt_weight: float = 0.0,
     ) -> None:
         if not task_weight >= 0:
             raise ValueError(f"task_weight must be >= 0, got {task_weight}")
+        if not 0 <= attempt_weight < float("inf"):
+            raise ValueError(f"attempt_weight must be a finite number >= 0, got {attempt_weight}")
         self.task_weight = float(task_weight)
+        self.attempt_weight = float(attempt_weight)
         self.lookahead = lookahead
         self.horizon = horizon
         self.max_states = max_states
@@ -57,6 +62,7 @@ class PlannerPolicy:
                 observations=belief.observations,
                 max_states=self.max_states,
                 lookahead=self.lookahead,
+                attempt_weight=self.attempt_weight,
             )
             self._planner = p
         elif self.lookahead is not None and p.states > self.max_states // 2:
@@ -83,5 +89,5 @@ class PlannerPolicy:
     def __repr__(self) -> str:
         return (
             f"PlannerPolicy(task_weight={self.task_weight!r}, lookahead={self.lookahead!r}, "
-            f"horizon={self.horizon!r})"
+            f"horizon={self.horizon!r}, attempt_weight={self.attempt_weight!r})"
         )

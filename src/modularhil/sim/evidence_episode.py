@@ -50,6 +50,11 @@ PLAN_EXACTLY_UP_TO = {True: 10, False: 5}
 (N = 10 with a sure expert: 2-8 s per graph, the issue's range for exact planning;
 N = 6 with c_expert 0.8: 10-13 s); beyond, :func:`planner_for` picks the rollout."""
 
+PRICED_PLAN_EXACTLY_UP_TO = {True: 6, False: 5}
+"""The same with a price on failed attempts: every belief is then solved with the time
+in its key (a sure expert at N = 7: about 2.6 s per graph against 0.02 s unpriced;
+N = 8: 15 s)."""
+
 
 def gate_belief(
     trial: LogicTrial,
@@ -129,19 +134,21 @@ def planner_for(
 
     The method's ``planner`` decides: ``exact`` or ``rollout`` are played as named;
     ``auto`` plays exact planning (:class:`~modularhil.planning.PlannerPolicy`) while
-    it is tractable -- at most :data:`PLAN_EXACTLY_UP_TO` uncertain modules, or
-    ``world`` None -- else the rollout over TopoQuery + Query-then-Execute
+    it is tractable -- at most :data:`PLAN_EXACTLY_UP_TO` uncertain modules
+    (:data:`PRICED_PLAN_EXACTLY_UP_TO` with an attempt price), or ``world`` None --
+    else the rollout over TopoQuery + Query-then-Execute
     (:class:`~modularhil.planning.RolloutPolicy`: ``samples`` worlds and
     ``candidates`` modules per decision, None for its defaults; seeded by ``seed``;
-    ``workload``: the costs it must foresee; ``attempt_weight``: its price of a
-    failed attempt).
+    ``workload``: the costs it must foresee); ``attempt_weight``: either planner's
+    price of a failed attempt.
     """
+    reach = PRICED_PLAN_EXACTLY_UP_TO if attempt_weight else PLAN_EXACTLY_UP_TO
     exact = method.planner == "exact" or (
         method.planner == "auto"
-        and (world is None or world.uncertain <= PLAN_EXACTLY_UP_TO[world.expert >= 1.0])
+        and (world is None or world.uncertain <= reach[world.expert >= 1.0])
     )
     if exact:
-        return PlannerPolicy(method.task_weight, lookahead=None)
+        return PlannerPolicy(method.task_weight, lookahead=None, attempt_weight=attempt_weight)
     return RolloutPolicy(
         method.task_weight,
         samples=ROLLOUT_SAMPLES if samples is None else samples,
