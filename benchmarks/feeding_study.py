@@ -14,6 +14,7 @@ this process:
 - ``fast``: the default (each frame's foreground, plate colour, pixel posterior
   and crop features computed once, over the plate's well only).
 
+Each run starts with nothing remembered (no frame-cache results, no drawn frames).
 Both must give the same study summary (``same``). Per stage it prints the calls and
 the time per frame (stage total / frames the modules looked at): rendering a frame,
 M1, M2 (foreground, pixel features, posterior, boxes), M3, M4 with its MC-dropout
@@ -54,6 +55,7 @@ import numpy as np  # noqa: E402
 from modularhil.feedback import FeedbackStore  # noqa: E402
 from modularhil.feeding import frame_cache  # noqa: E402
 from modularhil.feeding import plate as plate_module  # noqa: E402
+from modularhil.feeding import render as rendering  # noqa: E402
 from modularhil.feeding.backends.offline import load_offline_backends  # noqa: E402
 from modularhil.feeding.confidence import ModuleConfidences  # noqa: E402
 from modularhil.feeding.embedding import FoodEmbedder  # noqa: E402
@@ -142,6 +144,7 @@ def run(config: StudyConfig, fast: bool, out: bool) -> tuple[float, Timer, dict[
     timed: Any = TimedBackends(raw, timer)
     backends = Backends(timed, timed, timed, timed)
     frame_cache.clear()
+    rendering.clear()  # each run draws its own frames
     with contextlib.ExitStack() as stack:
         tmp = Path(stack.enter_context(tempfile.TemporaryDirectory()))
         stack.enter_context(frame_cache.reference_path(memo=fast, windows=fast))
@@ -208,6 +211,7 @@ def command_stages(config: StudyConfig) -> dict[str, float]:
     backends = Backends(b.food_type, b.box, b.skill, b.params)
     confidences = ModuleConfidences.load()
     frame_cache.clear()
+    rendering.clear()
     seconds: dict[str, float] = {}
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)

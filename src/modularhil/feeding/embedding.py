@@ -41,7 +41,12 @@ class FoodEmbedder(Embedder):
         if int(mask.sum()) < self.min_food_pixels:
             mask = np.ones(img.shape[:2], dtype=bool)
         if PATH.windows:  # the same division, at the selected pixels only
-            rel = img[mask].astype(np.float64) / np.maximum(plate[mask], 1.0)
+            ys, xs = np.nonzero(mask)
+            if plate.ndim == 3 and plate.strides[0] == 0:  # one row down every column
+                floor = np.maximum(plate[0], 1.0)[xs]
+            else:
+                floor = np.maximum(plate[ys, xs], 1.0)
+            rel = img[ys, xs].astype(np.float64) / floor
         else:
             rel = relative_colour(img, plate)[mask]
         rel = np.clip(rel, 0.0, 0.999)

@@ -21,14 +21,17 @@ Deterministic on every machine: only elementwise float32 arithmetic and square
 roots decide pixels (angles and waves come from polynomial identities and triangle
 waves, not from vectorised sin/cos, whose SIMD versions may differ in the last bit),
 plus seeded numpy generators. Fast: everything static is drawn once per plate and
-cached, and each item is drawn only over its own window.
+cached, each item is drawn only over its own window, and a scene drawn before is
+not drawn again (:func:`render` remembers the last frames by their scene).
 """
 
 from __future__ import annotations
 
 import functools
 import math
+import threading
 import zlib
+from collections import OrderedDict
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -95,8 +98,11 @@ def _noise_field(h: int, w: int, stream: int) -> F32:
 @functools.lru_cache(maxsize=8)
 def _scaled_noise(h: int, w: int) -> F32:
     """``NOISE_SD * _noise_field(h, w, 0)`` once (elementwise float32, so a window of
-    it is the same bits as scaling that window of the field)."""
-    out: F32 = NOISE_SD * _noise_field(h, w, 0)
+    it is the same bits as scaling that window of the field), repeated for the three
+    channels, (h + NOISE_MARGIN, w + NOISE_MARGIN, 3): added to the interleaved
+    frame without a broadcast over its short last axis."""
+    scaled = NOISE_SD * _noise_field(h, w, 0)
+    out: F32 = np.repeat(scaled[:, :, None], 3, axis=2)
     out.flags.writeable = False
     return out
 
@@ -362,8 +368,11 @@ def _utensil(img: F32, ut: Utensil, setting: Setting, h: int, w: int) -> None:
 def _background(
     size: tuple[int, int], radius: float, well: float, setting: Setting
 ) -> tuple[F32, F32, tuple[int, int, int]]:
-    """The frame without food (read-only, planar: (3, h, w)), the lighting across it,
-    the bare plate's colour at the centre."""
+    """The frame without food (read-only, interleaved: (h, w, 3)), the lighting
+    across it, the bare plate's colour at the centre. Drawn planar ((3, h, w): each
+    colour plane contiguous) and stored interleaved, as the camera frame is laid
+    out, so a frame's last step is a contiguous conversion (the same elementwise
+    float32 arithmetic either way)."""
     h, w = size
     g = _geometry(h, w, radius, well)
     img = _table_and_tray(g, setting)
@@ -375,9 +384,10 @@ def _background(
     light = _light_row(w, setting)
     img *= light[None, None, :]
     _glare(img, setting.glare, h, w)
-    img.flags.writeable = False
+    out: F32 = np.ascontiguousarray(img.transpose(1, 2, 0))
+    out.flags.writeable = False
     bare = np.clip(np.array(PLATE_RGB) * float(light[w // 2]), 0, 255)
-    return img, light, (int(bare[0]), int(bare[1]), int(bare[2]))
+    return out, light, (int(bare[0]), int(bare[1]), int(bare[2]))
 
 
 def _light_row(w: int, setting: Setting) -> F32:
@@ -389,25 +399,46 @@ def _light_row(w: int, setting: Setting) -> F32:
 # --- items ---------------------------------------------------------------------------------
 
 
+@functools.lru_cache(maxsize=4096)
+def _item_draws(
+    seed: int, strands: bool, piece: bool, blob: bool
+) -> tuple[tuple[float, ...], float, float]:
+    """An item's random draws, in the order the drawing makes them: its shape's
+    (strands: wave count and phase; a piece: 6 edge harmonics, the cut's direction
+    and depth; a blob: 4 edge harmonics), then the texture's offsets. Remembered:
+    an item keeps its seed (its look) from frame to frame, and seeding a generator
+    costs more than most of an item's drawing."""
+    rng = np.random.default_rng([seed, 0x17E])
+    if strands:
+        shape: tuple[float, ...] = (float(rng.uniform(9, 12)), float(rng.uniform(0, 1)))
+    elif piece:
+        coef = tuple(float(x) for x in rng.uniform(-0.07, 0.07, 6))
+        cut_dir = float(rng.uniform(0, 2 * math.pi))
+        shape = (*coef, cut_dir, float(rng.uniform(0.3, 0.55)))
+    elif blob:
+        shape = tuple(float(x) for x in rng.uniform(-1, 1, 4))
+    else:
+        shape = ()
+    ou, ov = rng.uniform(0, TILE, 2)
+    return shape, float(ou), float(ov)
+
+
 def _item_shape(
-    st: ItemState, u: F32, v: F32, rng: np.random.Generator
+    st: ItemState, u: F32, v: F32, draws: tuple[float, ...]
 ) -> tuple[Mask, F32, F32 | None, F32 | None]:
     """The item's mask, its normalised radius (0 centre .. 1 edge), for a piece the
     distance inside its cut side, for strands the wave across them (else None)."""
     shape = FOODS[st.food].shape
     r2 = u * u + v * v
     if shape == "strands":
-        k = float(rng.uniform(9, 12))
-        ph = np.float32(rng.uniform(0, 1))
+        k = draws[0]
+        ph = np.float32(draws[1])
         wav = tri(k * v / 4.0 + 0.4 * tri(0.48 * u + ph))
         mask = (r2 <= 1.0) & (np.abs(wav) < 0.55)
         return mask, np.sqrt(r2), None, wav
-    inv = 1.0 / np.sqrt(r2 + 1e-6)
-    cs, sn = u * inv, v * inv
     if st.form == "piece":
-        coef = tuple(float(x) for x in rng.uniform(-0.07, 0.07, 6))
-        cut_dir = float(rng.uniform(0, 2 * math.pi))
-        cut = float(rng.uniform(0.3, 0.55))
+        coef = draws[0:6]
+        cut_dir, cut = draws[6], draws[7]
         # the disc minus the cap beyond the cut, shifted so that what is left is
         # centred on the item's centre (the execution model aims at the centre)
         cap = math.acos(cut) - cut * math.sqrt(1 - cut * cut)
@@ -421,8 +452,9 @@ def _item_shape(
         q = np.sqrt(r2) / edge
         return (q <= 1.0) & (inside_cut >= 0), q, inside_cut, None
     if shape == "blob":
-        c = rng.uniform(-1, 1, 4) * np.array([0.14, 0.14, 0.08, 0.08])
-        edge = _harmonics(cs, sn, tuple(float(x) for x in c))
+        inv = 1.0 / np.sqrt(r2 + 1e-6)
+        c = np.array(draws) * np.array([0.14, 0.14, 0.08, 0.08])
+        edge = _harmonics(u * inv, v * inv, tuple(float(x) for x in c))
         q = np.sqrt(r2) / edge
         return q <= 1.0, q, None, None
     q = np.sqrt(r2)
@@ -438,7 +470,10 @@ def _draw_item(
     light_row: F32,
 ) -> tuple[int, int, int, int] | None:
     """Shadow, then the item, over the item's window; returns the window. The item's
-    shading is computed only at its own pixels."""
+    shading is computed only at its own pixels. ``img`` is the frame (h, w, 3),
+    contiguous (its reshapes below must be views: they are written through)."""
+    if not (img.flags.c_contiguous and labels.flags.c_contiguous):
+        raise ValueError("_draw_item draws into C-contiguous frame and label arrays")
     h, w = labels.shape
     f = FOODS[st.food]
     a, b = st.axes
@@ -451,22 +486,27 @@ def _draw_item(
     if win is None:
         return None
     x0, y0, x1, y1 = win
-    region = img[:, y0:y1, x0:x1]
     # the drop shadow: a soft ellipse shifted away from the lamp
     su, sv = _coords(win, st.center[0] + dx, st.center[1] + dy, st.angle)
     su, sv = su / np.float32(a * 1.02), sv / np.float32(b * 1.02)
     rs = np.sqrt(su * su + sv * sv)
     dark = np.clip((1.0 + SHADOW_SOFT - rs) * (SHADOW / (2 * SHADOW_SOFT)), 0.0, SHADOW)
-    region *= (1.0 - dark)[None]
+    # each row of the window is one contiguous run of (column, channel) values
+    rows = img.reshape(h, w * 3)[y0:y1, 3 * x0 : 3 * x1]
+    rows *= np.repeat(1.0 - dark, 3, axis=1)
     # the item's pixels
-    rng = np.random.default_rng([st.seed, 0x17E])
+    shape = f.shape
+    draws, ou, ov = _item_draws(
+        st.seed, shape == "strands", shape != "strands" and st.form == "piece", shape == "blob"
+    )
     pu, pv = _coords(win, st.center[0], st.center[1], st.angle)
     u, v = pu / np.float32(a), pv / np.float32(b)
-    mask, q, cut, wav = _item_shape(st, u, v, rng)
-    if not mask.any():
+    mask, q, cut, wav = _item_shape(st, u, v, draws)
+    ys, xs = np.nonzero(mask)
+    if ys.size == 0:
         return win
-    u, v, q, pu, pv = u[mask], v[mask], q[mask], pu[mask], pv[mask]
-    xcol = np.nonzero(mask)[1] + x0
+    at = ys * (x1 - x0) + xs  # the item's pixels in the window, raster order
+    u, v, q, pu, pv = u.take(at), v.take(at), q.take(at), pu.take(at), pv.take(at)
     # surface normal of a dome (in the item's frame), the light in that frame
     c, s = math.cos(st.angle), math.sin(st.angle)
     lu, lv = lx * c + ly * s, -lx * s + ly * c
@@ -475,18 +515,17 @@ def _draw_item(
     nz = np.sqrt(1.0 - qq * 0.96)
     nu, nv = bulge * u, bulge * v
     if wav is not None:  # each strand is a small cylinder across v
-        nu, nv = 0.2 * u, 0.9 * np.clip(wav[mask] / 0.55, -1, 1)
+        nu, nv = 0.2 * u, 0.9 * np.clip(wav.take(at) / 0.55, -1, 1)
         nz = np.sqrt(np.maximum(1.0 - nv * nv, 0.05))
     flat = None
     if cut is not None:  # the cut face is flat and shows lighter flesh
-        flat = np.clip(1.0 - cut[mask] / 0.25, 0.0, 1.0)
+        flat = np.clip(1.0 - cut.take(at) / 0.25, 0.0, 1.0)
         nu, nv, nz = nu * (1 - flat), nv * (1 - flat), nz * (1 - flat) + flat
     inv = 1.0 / np.sqrt(nu * nu + nv * nv + nz * nz)
     ndl = np.maximum((nu * lu + nv * lv + nz * lz) * inv, 0.0)
     tone = np.clip(AMBIENT + (1.0 - AMBIENT) / lz * ndl, 0.35, 1.3) * (1.0 - 0.12 * qq * qq)
     # texture fixed to the item: tiles indexed by item-frame pixels
     fine, mix, speck = _tiles(st.food)
-    ou, ov = rng.uniform(0, TILE, 2)
     iu = (pu + np.float32(1024.0 + ou)).astype(np.int64) & (TILE - 1)
     iv = (pv + np.float32(1024.0 + ov)).astype(np.int64) & (TILE - 1)
     tone *= 1.0 + np.float32(f.texture * 1.4) * fine[iu, iv]
@@ -496,27 +535,90 @@ def _draw_item(
         tone *= 0.9 + 0.1 * np.sign(tri(v * 0.955))
     if flat is not None:
         tone *= 1.0 + 0.1 * flat
-    lrow = light_row[xcol]
+    lrow = light_row[xs + x0]
     c0 = np.array(f.colours[0], np.float32)[:, None]
     c1 = np.array(f.colours[-1], np.float32)[:, None]
-    col = (c0 + (c1 - c0) * mix[iu, iv][None, :]) * (tone * lrow)[None, :]
+    col = (c0 + (c1 - c0) * mix[iu, iv][None, :]) * (tone * lrow)[None, :]  # (3, n)
     if f.shine:
         ndh = np.maximum((nu * hu + nv * hv + nz * hz) * inv, 0.0)
         gain = 130.0 * f.shine / (f.shine + 24.0)
         col += (gain * _pow2(ndh, f.shine) * lrow)[None, :]
-    region[:, mask] = col
-    labels[y0:y1, x0:x1][mask] = idx
+    pixel = (ys + y0) * w + (xs + x0)
+    img.reshape(h * w, 3)[pixel] = col.T
+    labels.reshape(h * w)[pixel] = idx
     return win
 
 
+_SCRATCH = threading.local()
+
+
+def _scratch_frame(h: int, w: int) -> F32:
+    """This thread's float32 work frame (h, w, 3), reused from frame to frame (the
+    whole of it is written before it is read). A fresh 3.7 MB array is new memory
+    for the process, and the kernel takes a page fault for every 4 kB written:
+    about 2 ms a frame, as much as drawing three items."""
+    frame: F32 | None = getattr(_SCRATCH, "frame", None)
+    if frame is None or frame.shape != (h, w, 3):
+        frame = _SCRATCH.frame = np.empty((h, w, 3), dtype=np.float32)
+    return frame
+
+
+FRAME_ENTRIES = 64
+"""Frames remembered by their scene (1.5 MB each at 640 x 480). The study plays the
+same plate under each of a participant's methods, and a method that acts as
+another did reaches the same scene: a third of a study's frames are repeats, the
+nearest one about 60 frames earlier."""
+
+_FRAMES: OrderedDict[tuple[int, str], tuple[F32, Frame]] = OrderedDict()
+_FRAMES_LOCK = threading.Lock()
+
+
+def clear() -> None:
+    """Forget the remembered frames (benchmarks that time the drawing itself)."""
+    with _FRAMES_LOCK:
+        _FRAMES.clear()
+
+
 def render(scene: Scene) -> Frame:
-    """The camera frame of ``scene`` and its truth (label map, visible boxes)."""
-    h, w = scene.size
+    """The camera frame of ``scene`` and its truth (label map, visible boxes).
+
+    A frame is a function of its scene alone (every random draw is seeded from it),
+    so a scene drawn before gives a copy of the frame remembered for it. The key is
+    the scene's ``repr`` (exact: it tells every float, even -0.0 from 0.0, apart)
+    and the background it was drawn on (clearing :func:`_background`'s cache starts
+    afresh)."""
     bg, light_row, bare = _background(scene.size, scene.radius, scene.well, scene.setting)
+    key = (id(bg), repr(scene))
+    with _FRAMES_LOCK:
+        hit = _FRAMES.get(key)
+        if hit is not None:
+            _FRAMES.move_to_end(key)
+    if hit is None:
+        frame = _draw(scene, bg, light_row, bare)
+        with _FRAMES_LOCK:
+            _FRAMES[key] = (bg, frame)  # bg kept alive: its id is not reused meanwhile
+            while len(_FRAMES) > FRAME_ENTRIES:
+                _FRAMES.popitem(last=False)
+    else:
+        frame = hit[1]
+    # the caller owns its arrays: the remembered ones are never handed out
+    return Frame(
+        frame.image.copy(),
+        frame.labels.copy(),
+        list(frame.bboxes),
+        list(frame.visible),
+        frame.plate_colour,
+    )
+
+
+def _draw(scene: Scene, bg: F32, light_row: F32, bare: tuple[int, int, int]) -> Frame:
+    """:func:`render` without the memory: draw the frame."""
+    h, w = scene.size
     rng = np.random.default_rng([scene.seed, zlib.crc32(scene.name.encode()), scene.frame, 0x5E])
     oy, ox = (int(v) for v in rng.integers(0, NOISE_MARGIN, 2))
     noise = _scaled_noise(h, w)[oy : oy + h, ox : ox + w]
-    img = bg + noise[None]  # sensor noise on the bare scene
+    img = _scratch_frame(h, w)
+    np.add(bg, noise, out=img)  # sensor noise on the bare scene (h, w, 3)
     labels = np.full((h, w), -1, dtype=np.int16)
     windows: dict[int, tuple[int, int, int, int]] = {}
     order = sorted(
@@ -528,24 +630,24 @@ def render(scene: Scene) -> Frame:
         if win is not None:
             windows[i] = win
     np.clip(img, 0.0, 255.0, out=img)
-    # one pass: the same float32 -> uint8 conversion as astype, written interleaved
-    image = np.empty((h, w, 3), dtype=np.uint8)
-    np.copyto(image, img.transpose(1, 2, 0), casting="unsafe")
+    image = img.astype(np.uint8)
     bboxes, visible = [], []
     for i, st in enumerate(scene.items):
         win = windows.get(i)
         count = 0
         if win is not None:
             x0, y0, x1, y1 = win
-            ys, xs = np.nonzero(labels[y0:y1, x0:x1] == i)
-            count = int(xs.size)
+            shown = labels[y0:y1, x0:x1] == i
+            count = int(np.count_nonzero(shown))
         if count and win is not None:
+            rows = np.flatnonzero(shown.any(axis=1))
+            cols = np.flatnonzero(shown.any(axis=0))
             bboxes.append(
                 (
-                    int(xs.min()) + x0,
-                    int(ys.min()) + y0,
-                    int(xs.max()) + x0 + 1,
-                    int(ys.max()) + y0 + 1,
+                    int(cols[0]) + x0,
+                    int(rows[0]) + y0,
+                    int(cols[-1]) + x0 + 1,
+                    int(rows[-1]) + y0 + 1,
                 )
             )
         else:

@@ -90,6 +90,34 @@ class Softmax:
     def proba(self, x: F64) -> F64:
         return softmax(self.logits(x))
 
+    def proba_rows(self, x: F64) -> F64:
+        """:meth:`proba` for many rows (M2's pixels): the product in blocks of at
+        most :data:`BLOCK_ROWS` rows (and at least half that), each on the calling
+        thread. Same bits for M2's shape: every entry is the same dot product of 6
+        terms whatever the block (tests/test_feeding_fast_numerics.py checks it at
+        many row counts). Not for other shapes unchecked: with more terms OpenBLAS
+        may sum a large product in another order than a block."""
+        n = x.shape[0]
+        if n <= BLOCK_ROWS:
+            return self.proba(x)
+        std = x - self.mean
+        std /= self.scale
+        z: F64 = np.empty((n, self.weights.shape[1]))
+        blocks = -(-n // BLOCK_ROWS)
+        edges = [n * b // blocks for b in range(blocks + 1)]
+        for i, j in itertools.pairwise(edges):
+            np.matmul(std[i:j], self.weights, out=z[i:j])
+        z += self.bias
+        return softmax(z)
+
+
+BLOCK_ROWS = 2048
+"""Rows per matrix product in :meth:`Softmax.proba_rows`. M2's product (rows x 6 by
+6 x 16) of up to 2048 rows stays below OpenBLAS's threading threshold (m n k <=
+262144), so it runs on the calling thread. A frame's ~20000 rows would wake
+OpenBLAS's threads, and with another process on the cores (the study's second
+worker, another job) their hand-offs cost 10 to 30 times the product itself."""
+
 
 @dataclass(frozen=True)
 class MLP:
@@ -162,8 +190,11 @@ def crop_features(crop: U8) -> tuple[F64, ft.Mask]:
 def _crop_features(crop: U8) -> tuple[F64, ft.Mask]:
     if crop.size == 0:  # an empty box: one pixel of plate, so nothing is food
         crop = np.full((1, 1, 3), ft.PLATE_RGB, dtype=np.uint8)
-    plate = ft.crop_plate_colour(crop)
-    fg = ft.foreground(crop, plate)
+    if PATH.windows:  # the same arrays, faster
+        plate, fg = ft.crop_plate_and_foreground(crop)
+    else:
+        plate = ft.crop_plate_colour(crop)
+        fg = ft.foreground(crop, plate)
     return ft.region_features(crop, fg, plate), fg
 
 
@@ -250,23 +281,37 @@ class OfflineBoxBackend:
 
     def _posterior(self, image: U8) -> tuple[ft.Mask, F64]:
         fg, plate = ft.image_foreground(image)
-        post = self.model.proba(ft.pixel_features_at(image, plate, fg))
+        post = self.model.proba_rows(ft.pixel_features_at(image, plate, fg))
         return fg, post
+
+    def _winners(
+        self, image: U8
+    ) -> tuple[ft.Mask, F64, tuple[int, int, int, int] | None, npt.NDArray[np.intp]]:
+        """The posterior, the foreground's box and each of its pixels' most probable
+        class: the same for every label asked of a frame, so remembered with it (one
+        look-up of the frame per :meth:`detect`)."""
+
+        def compute() -> tuple[ft.Mask, F64, tuple[int, int, int, int] | None, Any]:
+            fg, post = self.posterior(image)
+            return fg, post, ft.mask_box(fg), post.argmax(axis=1)
+
+        if not PATH.memo:
+            return compute()
+        return FRAMES.get(image, (*self._token, "winners"), compute)
 
     def detect(self, image: U8, label: str) -> list[Detection]:
         if label not in self.labels or label == PLATE_CLASS:
             return []
         k = self.labels.index(label)
-        fg, post = self.posterior(image)
+        fg, post, box, best = self._winners(image)
         # over the foreground's box only: every chosen pixel lies in it, and
         # ft.components gives the same components wherever the mask is cut out
-        box = ft.mask_box(fg)
         if box is None:
             return []
         y0, y1, x0, x1 = box
         inside = fg[y0:y1, x0:x1]
         chosen = np.zeros(inside.shape, bool)
-        chosen[inside] = post.argmax(axis=1) == k  # fg's pixels in the same raster order
+        chosen[inside] = best == k  # fg's pixels in the same raster order
         pk = np.zeros(inside.shape)
         pk[inside] = post[:, k]
         out = []
