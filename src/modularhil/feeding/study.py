@@ -455,31 +455,9 @@ class _Recorder:
     def __init__(self) -> None:
         self.writes: list[tuple[str, tuple[Any, ...], dict[str, Any]]] = []
 
-    def start_session(
-        self,
-        session: str,
-        *,
-        participant: str,
-        method: str,
-        plate: str,
-        interface: str,
-        plate_seed: int | None = None,
-        study: str | None = None,
-        heterogeneity: bool = False,
-        block: int | None = None,
-        config: Mapping[str, Any] | None = None,
-    ) -> None:
-        fields = {
-            "participant": participant,
-            "method": method,
-            "plate": plate,
-            "interface": interface,
-            "plate_seed": plate_seed,
-            "study": study,
-            "heterogeneity": heterogeneity,
-            "block": block,
-            "config": config,
-        }
+    def start_session(self, session: str, **fields: Any) -> None:
+        """Kept as given: :meth:`SessionLog.start_session` checks and defaults the
+        fields when the parent replays it."""
         self.writes.append(("start_session", (session,), fields))
 
     def event(self, session: str, bite: int, event: Event) -> None:

@@ -235,20 +235,15 @@ class ExactPlanner:
             return best.objective - 1e-12 if best is not None else beta
 
         price = self.attempt_weight
-        if p_ok > 0.0:
+        if p_ok > 0.0 or price > 0.0:
+            # (A priced certain failure is a step like any other: it costs the price and
+            # leaves the same belief one timestep later; the memo is keyed by the time.)
             pf = 1.0 - p_ok
             after = self._next(failed, t, d, bar() / pf - price)
             if after.exact and pf * (after.objective + price) < bar():
                 obj, qc, tc, fa, g, gs = after.scaled(pf, 1.0)
                 obj += pf * price
                 best = PlanValue(obj, qc, tc, fa, None, 1 + after.depth, True, g, gs)
-        elif price > 0.0:
-            # A priced certain failure is a step like any other: it costs the price and
-            # leaves the same belief one timestep later (the memo is keyed by the time).
-            after = self._next(failed, t, d, bar() - price)
-            if after.exact and after.objective + price < bar():
-                obj, qc, tc, fa, g, gs = after.scaled(1.0, 1.0)
-                best = PlanValue(obj + price, qc, tc, fa, None, 1 + after.depth, True, g, gs)
         elif self.task_weight < bar():
             # Executing a certain failure tells nothing, but it is how a robot gives up:
             # it costs no query and the clock runs out. It is worth the task weight
