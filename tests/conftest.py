@@ -7,7 +7,9 @@ is reproducible; it is loaded when the environment variable ``CI`` is set.
 
 from __future__ import annotations
 
+import compileall
 import os
+from pathlib import Path
 
 from hypothesis import settings
 
@@ -33,6 +35,19 @@ LONGEST_FIRST = (
     "test_small_graph_selectors.py",
     "test_beyond.py",
 )
+
+
+def pytest_configure(config):
+    """Byte-compile the package once, before any worker or subprocess starts.
+
+    Where ``PYTHONDONTWRITEBYTECODE`` is set (as on the CI machines) Python never
+    caches the package's bytecode, so each of the suite's few hundred subprocesses
+    (the CLI, the ROS nodes, the kill-and-resume sessions) would compile all of it
+    again: 0.5 s instead of 0.3 s to import the CLI. The cache is read even when
+    writing is off; compiling is skipped for files already up to date."""
+    if not hasattr(config, "workerinput"):  # the controller, not an xdist worker
+        package = Path(__file__).resolve().parents[1] / "src" / "modularhil"
+        compileall.compile_dir(package, quiet=1)
 
 
 def pytest_collection_modifyitems(config, items):

@@ -217,3 +217,19 @@ def test_without_pillow_the_import_names_the_extra_to_install():
     kind, name, message = r.stdout.strip().split("|")
     assert (kind, name) == ("ImportError", "PIL")
     assert message.startswith("modularhil.images needs Pillow: pip install 'modularhil[feeding]'")
+
+
+@pytest.mark.parametrize("level", [0, 1, 6, 9])
+def test_every_compression_level_gives_the_same_pixels(level: int) -> None:
+    a = _random((48, 64, 3), seed=level)
+    smooth = np.repeat(np.arange(64, dtype=np.uint8)[None, :, None], 48 * 3).reshape(48, 64, 3)
+    for image in (a, smooth):
+        np.testing.assert_array_equal(decode_png(encode_png(image, compress_level=level)), image)
+    # the level is honoured: a smooth image shrinks with compression, level 0 stores it raw
+    assert len(encode_png(smooth, 0)) > len(encode_png(smooth, 1)) >= len(encode_png(smooth, 9))
+
+
+@pytest.mark.parametrize("level", [-1, 10])
+def test_a_compression_level_outside_zlibs_is_refused(level: int) -> None:
+    with pytest.raises(ValueError, match="compress_level must be in 0..9"):
+        encode_png(_random((4, 4)), compress_level=level)
