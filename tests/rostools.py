@@ -59,6 +59,22 @@ class Master:
                 os.killpg(self.proc.pid, signal.SIGKILL)
                 self.proc.wait(5)
 
+    def kill(self) -> None:
+        """Kill roscore and its nodes at once (the end of a test: nothing of it is read
+        again, so the SIGINT shutdown's second or so is not waited for). roslaunch
+        starts rosmaster and rosout in sessions of their own, so each is killed too."""
+        if self.proc is None or self.proc.poll() is not None:
+            return
+        pid = self.proc.pid
+        try:
+            nodes = [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+        except OSError:
+            nodes = []
+        for target in [pid, *nodes]:
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(target, signal.SIGKILL)
+        self.proc.wait(5)
+
     def start(self) -> Master:
         """Start (or restart) roscore on this master's port."""
         assert self.log is not None
@@ -111,9 +127,9 @@ class Master:
                 p.wait(5)
 
 
-@pytest.fixture
-def roscore(tmp_path: Path) -> Iterator[Master]:
-    """A real roscore on a free port with its own ROS_MASTER_URI and ROS_HOME."""
+def _master(tmp_path: Path) -> Master:
+    """A master's settings on a free port with its own ROS_MASTER_URI and ROS_HOME (not
+    started)."""
     if not HAVE_ROS:
         pytest.skip("ROS 1 not installed (the README's test command installs it)")
     port = free_port()
@@ -128,13 +144,28 @@ def roscore(tmp_path: Path) -> Iterator[Master]:
         "PYTHONUNBUFFERED": "1",
     }
     env.pop("ROS_IP", None)
-    master = Master(f"http://127.0.0.1:{port}/", port, env, log=tmp_path / "roscore.log")
-    master.start()
+    return Master(f"http://127.0.0.1:{port}/", port, env, log=tmp_path / "roscore.log")
+
+
+@pytest.fixture
+def no_master(tmp_path: Path) -> Iterator[Master]:
+    """A ROS environment whose master never starts: for nodes that must fail without one."""
+    master = _master(tmp_path)
     try:
         yield master
     finally:
         master.kill_children()
-        master.stop()
+
+
+@pytest.fixture
+def roscore(tmp_path: Path) -> Iterator[Master]:
+    """A real roscore on a free port with its own ROS_MASTER_URI and ROS_HOME."""
+    master = _master(tmp_path).start()
+    try:
+        yield master
+    finally:
+        master.kill_children()
+        master.kill()
 
 
 def read_json_lines(text: str) -> list[dict[str, Any]]:

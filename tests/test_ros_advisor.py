@@ -208,20 +208,24 @@ def test_ros_advisor_exits_when_the_master_goes(
     assert lines[0].startswith("error: the ROS master at ") and "stopped answering" in lines[0]
 
 
-def test_ros_advisor_without_a_master(roscore: Master, graph: tuple[ModuleGraph, Path]) -> None:
+def test_ros_advisor_without_a_master(no_master: Master, graph: tuple[ModuleGraph, Path]) -> None:
     _, path = graph
     uri = f"http://127.0.0.1:{free_port()}/"
-    node = roscore.modularhil("ros", "advisor", "--graph", str(path), env={"ROS_MASTER_URI": uri})
+    start = time.monotonic()
+    node = no_master.modularhil(
+        "ros", "advisor", "--graph", str(path), "--master-wait", "0.5", env={"ROS_MASTER_URI": uri}
+    )
     _, err = node.communicate(timeout=30)
     assert node.returncode == 1
+    assert time.monotonic() - start < 4.5  # --master-wait, not the default 5 s
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"error: no ROS master at {uri}"), lines
 
 
-def test_ros_advisor_refuses_a_bad_graph_before_ros(roscore: Master, tmp_path: Path) -> None:
+def test_ros_advisor_refuses_a_bad_graph_before_ros(no_master: Master, tmp_path: Path) -> None:
     bad = tmp_path / "bad.json"
     bad.write_text('{"modules": []}')
-    node = roscore.modularhil("ros", "advisor", "--graph", str(bad))
+    node = no_master.modularhil("ros", "advisor", "--graph", str(bad))
     _, err = node.communicate(timeout=30)
     lines = err.strip().splitlines()
     assert node.returncode == 1 and len(lines) == 1 and "empty graph" in lines[0], err

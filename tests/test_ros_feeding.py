@@ -240,7 +240,7 @@ def test_ros_feeding_robot_timeout_is_one_line(roscore: Master, tmp_path: Path) 
             "--method",
             "never",
             "--execute-timeout",
-            "2",
+            "1",
             "--session",
             "T",
         ),
@@ -250,7 +250,7 @@ def test_ros_feeding_robot_timeout_is_one_line(roscore: Master, tmp_path: Path) 
     assert rc == 1
     assert (
         "robot timeout: no reply to attempt T/b1-a1 on /modularhil/execute/result "
-        "within 2 s; the session is saved: go on with --resume T" in err
+        "within 1 s; the session is saved: go on with --resume T" in err
     )
 
 
@@ -352,7 +352,7 @@ def test_ros_feeding_timeout_acts_as_in_feeding_run(roscore: Master, tmp_path: P
             "--method",
             "always",
             "--timeout",
-            "1",
+            "0.4",
             "--on-timeout",
             "act",
             "--session",

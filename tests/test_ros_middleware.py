@@ -33,20 +33,29 @@ def _wait_line(proc: subprocess.Popen[str], key: str, timeout: float = 30) -> di
 def test_ros_json_topics_refuse_bad_input(roscore: Master) -> None:
     echo = roscore.spawn(PYTHON, str(TESTS / "ros_clients" / "json_echo.py"), "--count", "2")
     _wait_line(echo, "ready")
-    pub = ["rostopic", "pub", "-1", "/test/in", "std_msgs/String"]
     env = roscore.env
-    subprocess.run([*pub, "data: 'not json'"], env=env, check=True, timeout=60, capture_output=True)
+    # ``rostopic pub -1`` stays up 3 s latching its message: each next message is sent
+    # once the echo reported the last one, without waiting for the tool to exit
+    pubs: list[subprocess.Popen[bytes]] = []
+
+    def pub(data: str) -> None:
+        cmd = ["rostopic", "pub", "-1", "/test/in", "std_msgs/String", f"data: '{data}'"]
+        pubs.append(
+            subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        )
+
+    pub("not json")
     bad = _wait_line(echo, "bad")
     assert bad["bad"] == "not json" and "not JSON" in bad["reason"]
-    subprocess.run([*pub, "data: '[1, 2]'"], env=env, check=True, timeout=60, capture_output=True)
+    pub("[1, 2]")
     assert "JSON object" in _wait_line(echo, "bad")["reason"]
     for k in (1, 2):
-        msg = json.dumps({"k": k})
-        subprocess.run(
-            [*pub, f"data: '{msg}'"], env=env, check=True, timeout=60, capture_output=True
-        )
+        pub(json.dumps({"k": k}))
         assert _wait_line(echo, "got")["got"] == {"k": k}
     assert echo.wait(30) == 0
+    for p in pubs:
+        _, err = p.communicate(timeout=60)
+        assert p.returncode == 0, err
 
 
 def test_ros_master_pid_and_loss(roscore: Master) -> None:

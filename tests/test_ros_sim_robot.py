@@ -355,13 +355,15 @@ def test_ros_sim_robot_exits_when_the_master_goes(roscore: Master) -> None:
 
 
 @requires_ros
-def test_ros_sim_robot_without_a_master(roscore: Master) -> None:
+def test_ros_sim_robot_without_a_master(no_master: Master) -> None:
     uri = f"http://127.0.0.1:{free_port()}/"
     start = time.monotonic()
-    sim = roscore.modularhil("ros", "sim-robot", env={"ROS_MASTER_URI": uri})
+    sim = no_master.modularhil(
+        "ros", "sim-robot", "--master-wait", "0.5", env={"ROS_MASTER_URI": uri}
+    )
     _, err = sim.communicate(timeout=30)
     assert sim.returncode == 1
-    assert time.monotonic() - start < 15
+    assert time.monotonic() - start < 4.5  # --master-wait, not the default 5 s
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"error: no ROS master at {uri}"), lines
 

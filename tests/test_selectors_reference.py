@@ -296,22 +296,20 @@ def check_graph(view: SelectionView, eps: float, forced: bool) -> None:
 # --------------------------------------------------------------------------------------
 
 
+# NeverQuery, TopoQuery, ConfidenceQuery and P3 read the same kind of input: one test
+# draws each view once and checks all four on it (1000 views each, as before; drawing
+# a view costs more than the four checks)
 @settings(max_examples=1000, deadline=None)
 @given(views())
-def test_never_matches_reference(view: SelectionView) -> None:
+def test_never_topo_confidence_and_p3_match_their_references(view: SelectionView) -> None:
     check_same(NeverQuery(), ref_never, view)
-
-
-@settings(max_examples=1000, deadline=None)
-@given(views())
-def test_topo_matches_reference(view: SelectionView) -> None:
     check_same(TopoQuery(), ref_topo, view)
-
-
-@settings(max_examples=1000, deadline=None)
-@given(views())
-def test_confidence_matches_reference(view: SelectionView) -> None:
     check_same(ConfidenceQuery(), ref_confidence, view)
+    got = redundancy_dependent(view.confidence, view.is_and)
+    want = ref_p3(view.confidence.tolist(), view.is_and.tolist())
+    assert math.isclose(got, want, rel_tol=0.0, abs_tol=OBJECTIVE_TOL), (
+        f"P3 = {got} vs {want} on {describe(view)}"
+    )
 
 
 @settings(max_examples=1000, deadline=None)
@@ -351,14 +349,6 @@ def test_graph_not_forced_matches_reference(case: tuple[SelectionView, float]) -
 def test_mip_matches_brute_force_reference(view: SelectionView) -> None:
     assume(comparable("mip", view))
     check_same(MIP(), ref_brute_force, view)
-
-
-@settings(max_examples=1000, deadline=None)
-@given(views())
-def test_p3_matches_reference(view: SelectionView) -> None:
-    got = redundancy_dependent(view.confidence, view.is_and)
-    want = ref_p3(view.confidence.tolist(), view.is_and.tolist())
-    assert math.isclose(got, want, rel_tol=0.0, abs_tol=OBJECTIVE_TOL)
 
 
 # --------------------------------------------------------------------------------------

@@ -13,7 +13,7 @@ import typer
 from modularhil.advisor.service import Advisor
 from modularhil.cli.common import app, err, fail, load_or_fail
 from modularhil.cli.options import AlgorithmOpt, EpsOpt, LambdaOpt, SelectorOpt, TauOpt
-from modularhil.cli.ros_common import need_ros, ros_app
+from modularhil.cli.ros_common import MasterWaitOpt, need_ros, ros_app
 from modularhil.method import Method
 
 GraphOpt = Annotated[
@@ -131,6 +131,7 @@ def ros_advisor(
         ),
     ] = "/modularhil/advisor",
     node_name: Annotated[str, typer.Option(help="Name of the ROS node.")] = "modularhil_advisor",
+    master_wait: MasterWaitOpt = 5.0,
 ) -> None:
     """The advisor as a ROS 1 node: JSON requests in std_msgs/String on
     /modularhil/advisor/request (and streamed states on .../state), replies on
@@ -152,7 +153,9 @@ def ros_advisor(
         )
 
     try:
-        why = run(advisor, namespace, node_name=node_name, on_ready=ready)
+        why = run(
+            advisor, namespace, node_name=node_name, on_ready=ready, master_wait_s=master_wait
+        )
     except MasterLost as e:
         raise fail(str(e)) from None
     err.print(f"advisor: stopped by {why}", highlight=False, soft_wrap=True)

@@ -3,9 +3,12 @@ the check every ROS command makes first: rospy importable, else one line."""
 
 from __future__ import annotations
 
+from typing import Annotated
+
 import typer
 
 from modularhil.cli.common import app, fail
+from modularhil.cli.options import finite
 
 ros_app = typer.Typer(
     help="Run on a ROS 1 robot stack: the decision service any modular robot can call, "
@@ -14,6 +17,16 @@ ros_app = typer.Typer(
     no_args_is_help=True,
 )
 app.add_typer(ros_app, name="ros")
+
+MasterWaitOpt = Annotated[
+    float,
+    typer.Option(
+        help="Seconds to wait for the ROS master at start (a launch may start the node "
+        "before roscore answers), in [0, 600]; then one error line and exit code 1.",
+        callback=finite(0, 600),
+    ),
+]
+"""``--master-wait``, the same on every ROS command."""
 
 
 def need_ros() -> None:

@@ -11,7 +11,7 @@ import typer
 from modularhil.cli.common import fail, out
 from modularhil.cli.feeding_common import check_interval_rule, need_feeding_extra
 from modularhil.cli.options import CalibrationOpt, SeedOpt, SessionIntervalRuleOpt, WeightsOpt
-from modularhil.cli.ros_common import need_ros, ros_app
+from modularhil.cli.ros_common import MasterWaitOpt, need_ros, ros_app
 from modularhil.cli.session import (
     AttemptsOpt,
     BackendsConfigOpt,
@@ -84,6 +84,7 @@ def ros_feeding(
         float,
         typer.Option(min=0.1, help="Seconds to wait for the robot's reply to an attempt."),
     ] = 60.0,
+    master_wait: MasterWaitOpt = 5.0,
     host: HostOpt = "127.0.0.1",
     port: PortOpt = 8765,
     token: TokenOpt = None,
@@ -114,6 +115,7 @@ def ros_feeding(
             return FeedingNode(
                 camera_timeout_s=camera_timeout,
                 execute_timeout_s=execute_timeout,
+                master_wait_s=master_wait,
                 say=lambda line: out.print(line, highlight=False, markup=False),
             )
         except MasterLost as e:

@@ -18,7 +18,7 @@ import typer
 
 from modularhil.cli.common import err, fail
 from modularhil.cli.options import SeedOpt, finite
-from modularhil.cli.ros_common import need_ros, ros_app
+from modularhil.cli.ros_common import MasterWaitOpt, need_ros, ros_app
 from modularhil.feeding.execution import RESIDUAL_FAILURE
 from modularhil.feeding.foods import PLATES
 
@@ -74,6 +74,7 @@ def sim_robot(
             callback=finite(0, 60),
         ),
     ] = 0.5,
+    master_wait: MasterWaitOpt = 5.0,
 ) -> None:
     """The plate world as a ROS 1 robot: publishes camera frames of the seeded plate
     (the same plate as 'feeding run --seed') and executes attempts sent on
@@ -91,7 +92,7 @@ def sim_robot(
 
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, on_signal)
-    options = SimOptions(plate, seed, rate, encoding, residual, delay)
+    options = SimOptions(plate, seed, rate, encoding, residual, delay, master_wait_s=master_wait)
     try:
         stop = run_node(options, inbox, _log)
     except MasterLost as e:

@@ -117,6 +117,7 @@ def run(
     node_name: str = NODE_NAME,
     on_ready: Callable[[AdvisorNode], None] | None = None,
     master_interval_s: float = 1.0,
+    master_wait_s: float = 5.0,
 ) -> str:
     """Register the node and serve until SIGINT or SIGTERM (or a ROS shutdown);
     returns what stopped it (``"SIGINT"``, ``"SIGTERM"``, ``"shutdown"``).
@@ -124,7 +125,7 @@ def run(
     Raises :class:`~modularhil.ros.middleware.MasterLost` when no master answers at
     start, or when it stops answering or restarts while serving.
     """
-    mw.init_node(node_name)
+    mw.init_node(node_name, master_timeout_s=master_wait_s)
     lost: list[str] = []
     stopped: list[str] = []
     stop = threading.Event()

@@ -629,11 +629,16 @@ class FeedingNode:
     """The ROS side of a feeding session: the node, its topics, and its faults."""
 
     def __init__(
-        self, *, camera_timeout_s: float, execute_timeout_s: float, say: Callable[[str], None]
+        self,
+        *,
+        camera_timeout_s: float,
+        execute_timeout_s: float,
+        say: Callable[[str], None],
+        master_wait_s: float = mw.MASTER_WAIT_S,
     ) -> None:
         self.say = say
         self.stopper = Stopper()
-        mw.init_node("modularhil_feeding", anonymous=False)
+        mw.init_node("modularhil_feeding", anonymous=False, master_timeout_s=master_wait_s)
         self.watch = mw.MasterWatch(
             lambda why: self.stopper.stop(f"{why}: the session is saved"), interval_s=1.0
         ).start()

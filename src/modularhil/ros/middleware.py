@@ -113,13 +113,20 @@ def master_pid(uri: str | None = None, timeout_s: float = 1.0) -> int:
     return int(pid)
 
 
-def init_node(name: str, *, anonymous: bool = False, master_timeout_s: float = 5.0) -> None:
-    """Register this process as node ``name`` (see the module doc)."""
+MASTER_WAIT_S = 5.0
+"""How long a node waits for the master at start by default (``--master-wait``)."""
+
+
+def init_node(
+    name: str, *, anonymous: bool = False, master_timeout_s: float = MASTER_WAIT_S
+) -> None:
+    """Register this process as node ``name`` (see the module doc), once a master
+    answers; raises :class:`MasterLost` if none does within ``master_timeout_s``."""
     rospy = _rospy()
     deadline = time.monotonic() + master_timeout_s
     while True:
         try:
-            master_pid(timeout_s=1.0)
+            master_pid(timeout_s=max(0.1, min(1.0, master_timeout_s)))
             break
         except MasterLost:
             if time.monotonic() >= deadline:

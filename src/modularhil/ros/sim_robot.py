@@ -429,6 +429,7 @@ class SimOptions:
     residual: float = RESIDUAL_FAILURE
     delay_s: float = 0.5
     node_name: str = NODE_NAME
+    master_wait_s: float = 5.0
 
 
 class _RosIO:
@@ -475,7 +476,7 @@ def run_node(
     if options.encoding not in COLOUR_ENCODINGS:
         raise ValueError(f"encoding must be one of {', '.join(COLOUR_ENCODINGS)}")
     robot = SimRobot.for_plate(options.plate, options.seed, options.residual)
-    mw.init_node(options.node_name)
+    mw.init_node(options.node_name, master_timeout_s=options.master_wait_s)
     io = _RosIO(options.encoding, log)
     lost = threading.Event()
 
