@@ -231,5 +231,5 @@ def test_every_compression_level_gives_the_same_pixels(level: int) -> None:
 
 @pytest.mark.parametrize("level", [-1, 10])
 def test_a_compression_level_outside_zlibs_is_refused(level: int) -> None:
-    with pytest.raises(ValueError, match="compress_level must be in 0..9"):
+    with pytest.raises(ValueError, match=r"compress_level must be in 0\.\.9"):
         encode_png(_random((4, 4)), compress_level=level)
