@@ -26,12 +26,19 @@ def small(**kw):
     return StudyConfig(**{**base, **kw})
 
 
-def test_protocol_counts_and_counterbalancing(tmp_path):
-    cfg = small()
+@pytest.fixture(scope="module")
+def small_study(tmp_path_factory):
+    """The small design played once with a log, read by the protocol and block tests:
+    (the result, the logged sessions, the logged questionnaires)."""
+    tmp_path = tmp_path_factory.mktemp("small_study")
     with SessionLog(tmp_path / "s.sqlite") as log:
-        res = run_study(cfg, fake_backends(), fake_confidences(), log=log, workdir=tmp_path)
-        sessions = log.sessions()
-        questionnaires = log.questionnaires()
+        res = run_study(small(), fake_backends(), fake_confidences(), log=log, workdir=tmp_path)
+        return res, log.sessions(), log.questionnaires()
+
+
+def test_protocol_counts_and_counterbalancing(small_study):
+    cfg = small()
+    res, sessions, questionnaires = small_study
     assert len(sessions) == 3 * 3 * 2
     per = Counter((r.participant, r.method, r.plate) for r in res.rows)
     assert set(per.values()) == {5}  # 5 bites per plate
@@ -54,8 +61,8 @@ def test_protocol_counts_and_counterbalancing(tmp_path):
     assert all(1 <= v <= 5 for scores in logged.values() for v in scores)
 
 
-def test_blocks_hold_what_each_participant_experienced():
-    res = run_study(small(), fake_backends(), fake_confidences())
+def test_blocks_hold_what_each_participant_experienced(small_study):
+    res = small_study[0]
     assert [(b.participant, b.method) for b in res.blocks] == [
         (p.id, m) for k, p in enumerate(res.profiles) for m in counterbalanced(small().methods, k)
     ]
@@ -78,12 +85,13 @@ def test_blocks_hold_what_each_participant_experienced():
 def test_same_seed_same_rows_and_the_log_matches(tmp_path):
     cfg = small(participants=2, methods=("ours", "always"))
     a = run_study(cfg, fake_backends(), fake_confidences())
-    b = run_study(cfg, fake_backends(), fake_confidences())
-    assert [r.__dict__ for r in a.rows] == [r.__dict__ for r in b.rows]
-    assert a.blocks == b.blocks and study_summary(a) == study_summary(b)
+    # a second run of the same seed, this one logged: the same rows (logging changes
+    # nothing), and the log holds them
     with SessionLog(tmp_path / "s.sqlite") as log:
         c = run_study(cfg, fake_backends(), fake_confidences(), log=log)
         logged = log.bites()
+    assert [r.__dict__ for r in a.rows] == [r.__dict__ for r in c.rows]
+    assert a.blocks == c.blocks and study_summary(a) == study_summary(c)
     assert [(r.success, r.queries, r.executions) for r in c.rows] == [
         (bool(x["success"]), x["queries"], x["executions"]) for x in logged
     ]
