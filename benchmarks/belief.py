@@ -24,7 +24,8 @@ uncertain modules, particles beyond), at N = 10, 25, 50, 100 on ``--trial-count`
 trials of the same worlds, against the paper's GraphQuery + QUC-WA played one episode
 at a time on the same trials in the same run. ``--profile`` adds a cProfile of one
 N = 100 trial per method; ``--beyond`` times the beyond part of reproduce
-(``run_beyond`` with 1 and 2 workers, target under 10 s) and each method's share of it.
+(``run_beyond`` with 1 and 2 workers, target under 10 s), each method's share of it, and
+the four methods it had when the target was set (all but evidence-changed), played.
 """
 
 from __future__ import annotations
@@ -432,15 +433,21 @@ def beyond_timing(args: argparse.Namespace) -> None:
         print(
             f"    {name:<17} {s:>6.2f} s  {s / total:>5.1%}  projected {s / total * walls[1]:>5.1f} s"
         )
-    without = 1.0 - spent.get("evidence-changed", 0.0) / total
-    print(
-        f"  without evidence-changed (the {len(METHODS) - 1} earlier methods), projected: "
-        + ", ".join(
-            f"workers={w} {walls[w] * without:.1f} s "
-            f"({'PASS' if walls[w] * without < BEYOND_TARGET_S else 'MISS'})"
-            for w in walls
+    # the issue's budget is for the methods the beyond part had when it was filed:
+    # every method but evidence-changed (added later, by the planning issue), played
+    # as such, not projected
+    earlier = {k: v for k, v in METHODS.items() if k != "evidence-changed"}
+    for workers in (1, 2):
+        t0 = time.perf_counter()
+        rows = run_beyond(grid, trials, 0, workers=workers, methods=earlier)
+        wall = time.perf_counter() - t0
+        ok = "PASS" if wall < BEYOND_TARGET_S else "MISS"
+        print(
+            f"  the {len(earlier)} earlier methods ({', '.join(earlier)}), workers={workers}: "
+            f"{wall:.1f} s wall ({len(rows)} rows), {ok} (projected from the shares: "
+            f"{walls[workers] * (1.0 - spent['evidence-changed'] / total):.1f} s)"
         )
-    )
+        sys.stdout.flush()
 
 
 def main() -> None:

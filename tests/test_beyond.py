@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import pytest
 from typer.testing import CliRunner
 
 from modularhil.cli import app
-from modularhil.experiments.beyond import compare, run_beyond
+from modularhil.experiments.beyond import METHODS, compare, run_beyond
 from modularhil.experiments.beyond_figure import beyond_section, draw_beyond, planning_section
 from modularhil.experiments.grids import BeyondGrid
 from modularhil.experiments.planning_study import play_planning_world, summarise
@@ -27,10 +28,24 @@ def test_rows_are_paired_and_the_comparison_flags_nothing_spurious():
     # where confidences do not overlap a robot's own observations suffice too
     assert easy["evidence-changed_task_cost"] == 0.0
 
-    def strip(rs):  # computation time aside, the same seed gives the same rows
-        return [{k: v for k, v in r.items() if k != "computation_time_s"} for r in rs]
+    def strip(rs, names):  # computation time aside
+        return [
+            {k: v for k, v in r.items() if k != "computation_time_s"}
+            for r in rs
+            if r["method"] in names
+        ]
 
-    assert strip(run_beyond(SMALL, trials=30, seed=0)) == strip(rows)
+    # the same seed gives the same rows, and a subset of the methods (in any order)
+    # plays the same trials: each method's rows do not depend on the others
+    subset = {m: METHODS[m] for m in ("evidence-voi", "paper")}
+    again = run_beyond(SMALL, trials=30, seed=0, methods=subset)
+
+    def key(r):
+        return (r["c_high"], r["trial"], r["method"])
+
+    assert sorted(strip(again, subset), key=key) == sorted(strip(rows, subset), key=key)
+    with pytest.raises(ValueError, match="at least one method"):
+        run_beyond(SMALL, trials=1, methods={})
 
 
 def test_figure_and_section(tmp_path):

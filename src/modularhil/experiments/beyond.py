@@ -22,7 +22,7 @@ of :func:`~modularhil.experiments.cells.play_world`, run by
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict
 from typing import Any
 
@@ -48,10 +48,9 @@ LABELS = {
 }
 
 
-def _rows(cols: list[dict[str, list[Any]]]) -> list[dict[str, Any]]:
-    """One world's columns (one block per method, as :func:`play_world` returns them) as
-    rows, trial by trial with every method of a trial together."""
-    names = list(METHODS)
+def _rows(cols: list[dict[str, list[Any]]], names: list[str]) -> list[dict[str, Any]]:
+    """One world's columns (one block per method, named ``names``, as :func:`play_world`
+    returns them) as rows, trial by trial with every method of a trial together."""
     trials = len(cols[0]["trial"])
     return [
         {**{c: v[k] for c, v in col.items()}, "method": names[j]}
@@ -66,19 +65,26 @@ def run_beyond(
     seed: int = 0,
     workers: int = 1,
     progress: Callable[[int, int], None] | None = None,
+    methods: Mapping[str, Method] | None = None,
 ) -> list[dict[str, Any]]:
     """Rows (the cells' columns plus ``method``) of every method on every world of
-    ``grid``; all methods of a world play the same trials."""
+    ``grid``; all methods of a world play the same trials. ``methods``: the compared
+    methods by short name, default :data:`METHODS` (a subset plays the same trials:
+    each method's rows do not depend on the others)."""
     worlds = grid.worlds()
-    methods = [m.to_dict() for m in METHODS.values()]
+    chosen = dict(METHODS if methods is None else methods)
+    if not chosen:
+        raise ValueError("run_beyond needs at least one method")
+    names = list(chosen)
+    encoded = [m.to_dict() for m in chosen.values()]
     results: dict[int, list[dict[str, Any]]] = {}
 
     def done(i: int, cols: list[dict[str, list[Any]]]) -> None:
-        results[i] = _rows(cols)
+        results[i] = _rows(cols, names)
         if progress is not None:
             progress(len(results), len(worlds))
 
-    run_jobs(play_world, [(asdict(w), methods, trials, seed) for w in worlds], workers, done)
+    run_jobs(play_world, [(asdict(w), encoded, trials, seed) for w in worlds], workers, done)
     return [r for i in range(len(worlds)) for r in results[i]]
 
 
