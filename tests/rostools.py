@@ -16,6 +16,7 @@ import socket
 import subprocess
 import sys
 import time
+import xmlrpc.client
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -97,8 +98,14 @@ class Master:
                         f"roscore did not start: {self.log.read_text(errors='replace')[-2000:]}"
                     ) from None
                 time.sleep(0.1)
-        # rosout registers just after the master answers; wait for it to be up
-        time.sleep(0.3)
+        # rosout registers just after the master answers; wait until it has
+        master = xmlrpc.client.ServerProxy(self.uri)
+        while master.lookupNode("/rostools", "/rosout")[0] != 1:
+            if self.proc.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError(
+                    f"roscore's rosout did not start: {self.log.read_text(errors='replace')[-2000:]}"
+                )
+            time.sleep(0.05)
         return self
 
     def spawn(self, *args: str, **kw: Any) -> subprocess.Popen[str]:

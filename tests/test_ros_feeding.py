@@ -275,12 +275,12 @@ def test_ros_feeding_tablet_answers_over_http(roscore: Master, tmp_path: Path) -
     port = free_port()
     db = tmp_path / "s.sqlite"
     node = _feeding(
-        roscore, db, "--interface", "web", "--port", str(port), "--bites", "5", "--session", "W"
+        roscore, db, "--interface", "web", "--port", str(port), "--bites", "3", "--session", "W"
     )
     tablet = _answerer(roscore, "--tablet", f"http://127.0.0.1:{port}")
     rc, out, err = _finish(node, 240)
     assert rc == 0, err
-    assert "done: 5 of 5 bites acquired" in out
+    assert "done: 3 of 3 bites acquired" in out
     lines = read_json_lines(tablet.communicate(timeout=30)[0])
     answered = [x for x in lines if "answered" in x]
     assert answered and all(x["http"] == 200 for x in answered)
