@@ -356,6 +356,9 @@ def test_mip_matches_brute_force_reference(view: SelectionView) -> None:
 # --------------------------------------------------------------------------------------
 
 LOOP_CASES = 1000
+# MIP: each case is a SCIP solve (about 5 ms, 1000 cases were 6 s of the suite); with
+# its 150 Hypothesis cases above it is still checked on 450 inputs
+LOOP_CASES_FOR = {"mip": 300}
 MAX_SKIPPED = 50  # boundary inputs are rare in these draws; many skips means a bad filter
 
 
@@ -364,8 +367,9 @@ def test_seeded_loop_matches_reference(name: str) -> None:
     rng = np.random.default_rng(20240501 + sum(map(ord, name)))
     fast = make_selector(name)
     reference = REFERENCES[name]
+    cases = LOOP_CASES_FOR.get(name, LOOP_CASES)
     checked = skipped = 0
-    while checked < LOOP_CASES:
+    while checked < cases:
         view = random_view(rng)
         if name in SCORES and rng.random() < 0.5:
             view = with_tied_objectives(view, name, list(_np_mask(rng, len(view))))
@@ -375,7 +379,7 @@ def test_seeded_loop_matches_reference(name: str) -> None:
             continue
         check_same(fast, reference, view)
         checked += 1
-    assert checked == LOOP_CASES
+    assert checked == cases
 
 
 @pytest.mark.parametrize("forced", [True, False])
