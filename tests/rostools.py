@@ -24,7 +24,7 @@ from typing import Any
 
 import pytest
 
-from modularhil.ros.middleware import MasterLost, master_pid, ros_available
+from modularhil.ros.middleware import ros_available
 
 HAVE_ROS = ros_available() and shutil.which("roscore") is not None
 requires_ros = pytest.mark.skipif(
@@ -88,22 +88,17 @@ class Master:
             start_new_session=True,
         )
         deadline = time.monotonic() + 30
+        master = xmlrpc.client.ServerProxy(self.uri)
+        # up once the master answers and rosout, which registers just after, is there
         while True:
             try:
-                master_pid(self.uri, timeout_s=0.5)
-                break
-            except MasterLost:
-                if self.proc.poll() is not None or time.monotonic() > deadline:
-                    raise RuntimeError(
-                        f"roscore did not start: {self.log.read_text(errors='replace')[-2000:]}"
-                    ) from None
-                time.sleep(0.1)
-        # rosout registers just after the master answers; wait until it has
-        master = xmlrpc.client.ServerProxy(self.uri)
-        while master.lookupNode("/rostools", "/rosout")[0] != 1:
+                if master.lookupNode("/rostools", "/rosout")[0] == 1:
+                    break
+            except OSError:
+                pass  # the master is not listening yet
             if self.proc.poll() is not None or time.monotonic() > deadline:
                 raise RuntimeError(
-                    f"roscore's rosout did not start: {self.log.read_text(errors='replace')[-2000:]}"
+                    f"roscore did not start: {self.log.read_text(errors='replace')[-2000:]}"
                 )
             time.sleep(0.05)
         return self

@@ -15,6 +15,7 @@ from modularhil.cli.common import app, err, fail, load_or_fail
 from modularhil.cli.options import AlgorithmOpt, EpsOpt, LambdaOpt, SelectorOpt, TauOpt
 from modularhil.cli.ros_common import MasterWaitOpt, need_ros, ros_app
 from modularhil.method import Method
+from modularhil.ros.middleware import MASTER_WAIT_S
 
 GraphOpt = Annotated[
     Path,
@@ -131,7 +132,7 @@ def ros_advisor(
         ),
     ] = "/modularhil/advisor",
     node_name: Annotated[str, typer.Option(help="Name of the ROS node.")] = "modularhil_advisor",
-    master_wait: MasterWaitOpt = 5.0,
+    master_wait: MasterWaitOpt = MASTER_WAIT_S,
 ) -> None:
     """The advisor as a ROS 1 node: JSON requests in std_msgs/String on
     /modularhil/advisor/request (and streamed states on .../state), replies on

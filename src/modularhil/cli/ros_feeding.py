@@ -35,6 +35,7 @@ from modularhil.cli.session import (
     WorkloadOpt,
     run_command,
 )
+from modularhil.ros.middleware import MASTER_WAIT_S
 
 PLATE_SOURCES = ("ros", "sim")
 
@@ -84,7 +85,7 @@ def ros_feeding(
         float,
         typer.Option(min=0.1, help="Seconds to wait for the robot's reply to an attempt."),
     ] = 60.0,
-    master_wait: MasterWaitOpt = 5.0,
+    master_wait: MasterWaitOpt = MASTER_WAIT_S,
     host: HostOpt = "127.0.0.1",
     port: PortOpt = 8765,
     token: TokenOpt = None,

@@ -21,6 +21,7 @@ from modularhil.cli.options import SeedOpt, finite
 from modularhil.cli.ros_common import MasterWaitOpt, need_ros, ros_app
 from modularhil.feeding.execution import RESIDUAL_FAILURE
 from modularhil.feeding.foods import PLATES
+from modularhil.ros.middleware import MASTER_WAIT_S
 
 
 def _plate(value: str) -> str:
@@ -74,7 +75,7 @@ def sim_robot(
             callback=finite(0, 60),
         ),
     ] = 0.5,
-    master_wait: MasterWaitOpt = 5.0,
+    master_wait: MasterWaitOpt = MASTER_WAIT_S,
 ) -> None:
     """The plate world as a ROS 1 robot: publishes camera frames of the seeded plate
     (the same plate as 'feeding run --seed') and executes attempts sent on

@@ -117,7 +117,7 @@ def run(
     node_name: str = NODE_NAME,
     on_ready: Callable[[AdvisorNode], None] | None = None,
     master_interval_s: float = 1.0,
-    master_wait_s: float = 5.0,
+    master_wait_s: float = mw.MASTER_WAIT_S,
 ) -> str:
     """Register the node and serve until SIGINT or SIGTERM (or a ROS shutdown);
     returns what stopped it (``"SIGINT"``, ``"SIGTERM"``, ``"shutdown"``).

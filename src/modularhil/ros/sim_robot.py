@@ -41,6 +41,7 @@ from modularhil.feeding.execution import (
 from modularhil.feeding.plate import Box, Plate, generate_plate
 from modularhil.feeding.study import plate_seed
 from modularhil.ros.images import CameraInfo
+from modularhil.ros.middleware import MASTER_WAIT_S
 
 COLOR_TOPIC = "/camera/color/image_raw"
 DEPTH_TOPIC = "/camera/aligned_depth_to_color/image_raw"
@@ -429,7 +430,7 @@ class SimOptions:
     residual: float = RESIDUAL_FAILURE
     delay_s: float = 0.5
     node_name: str = NODE_NAME
-    master_wait_s: float = 5.0
+    master_wait_s: float = MASTER_WAIT_S
 
 
 class _RosIO:
