@@ -17,7 +17,8 @@ settings.register_profile("default", deadline=None)
 settings.register_profile("ci", deadline=None, derandomize=True)
 settings.load_profile("ci" if os.environ.get("CI") else "default")
 
-from rostools import no_master, roscore  # noqa: E402, F401  (the ROS fixtures, for every test file)
+# the ROS fixtures, for every test file
+from rostools import no_master, real_roscore, roscore  # noqa: E402, F401
 
 # The files that take longest (wall time on 2 cores), started first: the workers take
 # whole files (``--dist loadfile``) in collection order, so a long file collected last

@@ -1,4 +1,5 @@
-"""A real ROS 1 master for tests: ``roscore`` on a free port, its own ROS_HOME.
+"""A real ROS 1 master for tests: rosmaster and rosout (or ``roscore`` itself) on a free
+port, with its own ROS_HOME.
 
 Nodes run as subprocesses (rospy allows one node per process; the pytest process
 never registers one). Where rospy is absent, tests marked :data:`requires_ros` skip
@@ -8,6 +9,7 @@ never registers one). Where rospy is absent, tests marked :data:`requires_ros` s
 from __future__ import annotations
 
 import contextlib
+import glob
 import json
 import os
 import shutil
@@ -40,53 +42,83 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
+def _rosout() -> str | None:
+    """The rosout node's executable (Debian's package, or a ROS distribution's)."""
+    for where in ("/usr/lib/rosout/rosout", *sorted(glob.glob("/opt/ros/*/lib/rosout/rosout"))):
+        if os.access(where, os.X_OK):
+            return where
+    return None
+
+
+ROSOUT = _rosout()
+
+
 @dataclass
 class Master:
-    """A running roscore: ``uri``, ``env`` for subprocesses, and ``stop()``."""
+    """A running ROS master: ``uri``, ``env`` for subprocesses, ``stop()`` and ``kill()``.
+
+    ``via`` says how it is started. ``"core"`` (the default where the rosout node is
+    found): the two processes roscore starts, rosmaster (``--core``) and rosout, each
+    started directly. That is the same master and the same rosout node, without
+    roslaunch supervising them: 0.2 s to start and 0.4 CPU-s, against roscore's 0.8 s
+    and 1.1 CPU-s. The suite starts a few dozen masters. ``"roscore"``: the
+    ``roscore`` command itself (a test of it stays in tests/test_ros_middleware.py)."""
 
     uri: str
     port: int
     env: dict[str, str]
-    proc: subprocess.Popen[bytes] | None = None
+    via: str = "core" if ROSOUT else "roscore"
+    procs: list[subprocess.Popen[bytes]] = field(default_factory=list)
     log: Path | None = None
     children: list[subprocess.Popen[Any]] = field(default_factory=list)
 
+    def _alive(self) -> list[subprocess.Popen[bytes]]:
+        return [p for p in self.procs if p.poll() is None]
+
     def stop(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            os.killpg(self.proc.pid, signal.SIGINT)
+        """Shut the master down as Ctrl-C would (SIGINT), and wait for it."""
+        for p in self._alive():
+            os.killpg(p.pid, signal.SIGINT)
+        for p in self.procs:
             try:
-                self.proc.wait(10)
+                p.wait(10)
             except subprocess.TimeoutExpired:
-                os.killpg(self.proc.pid, signal.SIGKILL)
-                self.proc.wait(5)
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait(5)
 
     def kill(self) -> None:
-        """Kill roscore and its nodes at once (the end of a test: nothing of it is read
-        again, so the SIGINT shutdown's second or so is not waited for). roslaunch
-        starts rosmaster and rosout in sessions of their own, so each is killed too."""
-        if self.proc is None or self.proc.poll() is not None:
-            return
-        pid = self.proc.pid
-        try:
-            nodes = [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
-        except OSError:
-            nodes = []
-        for target in [pid, *nodes]:
-            with contextlib.suppress(ProcessLookupError, PermissionError):
-                os.killpg(target, signal.SIGKILL)
-        self.proc.wait(5)
+        """Kill the master and rosout at once (the end of a test: nothing of it is read
+        again, so the SIGINT shutdown's second or so is not waited for). roscore's
+        roslaunch starts rosmaster and rosout in sessions of their own, so the children
+        of each process are killed too."""
+        for p in self._alive():
+            try:
+                nodes = Path(f"/proc/{p.pid}/task/{p.pid}/children").read_text().split()
+            except OSError:
+                nodes = []
+            for target in [p.pid, *map(int, nodes)]:
+                with contextlib.suppress(ProcessLookupError, PermissionError):
+                    os.killpg(target, signal.SIGKILL)
+        for p in self.procs:
+            p.wait(5)
 
     def start(self) -> Master:
-        """Start (or restart) roscore on this master's port."""
+        """Start (or restart) the master on this master's port; return once it serves
+        and rosout is registered (at most 30 s)."""
         assert self.log is not None
-        out = open(self.log, "ab")  # noqa: SIM115 - closed with the process
-        self.proc = subprocess.Popen(
-            ["roscore", "-p", str(self.port)],
-            env=self.env,
-            stdout=out,
-            stderr=subprocess.STDOUT,
-            start_new_session=True,
-        )
+        out = open(self.log, "ab")  # noqa: SIM115 - closed with the processes
+        port = str(self.port)
+        if self.via == "roscore":
+            commands = [["roscore", "-p", port]]
+        else:
+            assert ROSOUT is not None
+            commands = [["rosmaster", "--core", "-p", port], [ROSOUT, "__name:=rosout"]]
+        self.procs = [
+            subprocess.Popen(
+                cmd, env=self.env, stdout=out, stderr=subprocess.STDOUT, start_new_session=True
+            )
+            for cmd in commands
+        ]
         deadline = time.monotonic() + 30
         master = xmlrpc.client.ServerProxy(self.uri)
         # up once the master answers and rosout, which registers just after, is there
@@ -96,11 +128,12 @@ class Master:
                     break
             except OSError:
                 pass  # the master is not listening yet
-            if self.proc.poll() is not None or time.monotonic() > deadline:
+            if len(self._alive()) < len(self.procs) or time.monotonic() > deadline:
+                self.kill()
                 raise RuntimeError(
-                    f"roscore did not start: {self.log.read_text(errors='replace')[-2000:]}"
+                    f"{self.via} did not start: {self.log.read_text(errors='replace')[-2000:]}"
                 )
-            time.sleep(0.05)
+            time.sleep(0.02)
         return self
 
     def spawn(self, *args: str, **kw: Any) -> subprocess.Popen[str]:
@@ -161,10 +194,23 @@ def no_master(tmp_path: Path) -> Iterator[Master]:
 
 @pytest.fixture
 def roscore(tmp_path: Path) -> Iterator[Master]:
-    """A real roscore on a free port with its own ROS_MASTER_URI and ROS_HOME."""
+    """A real ROS master (rosmaster and rosout, see :class:`Master`) on a free port with
+    its own ROS_MASTER_URI and ROS_HOME."""
     master = _master(tmp_path).start()
     try:
         yield master
+    finally:
+        master.kill_children()
+        master.kill()
+
+
+@pytest.fixture
+def real_roscore(tmp_path: Path) -> Iterator[Master]:
+    """:func:`roscore`, but started by the ``roscore`` command (roslaunch)."""
+    master = _master(tmp_path)
+    master.via = "roscore"
+    try:
+        yield master.start()
     finally:
         master.kill_children()
         master.kill()

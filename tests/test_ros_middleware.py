@@ -58,14 +58,16 @@ def test_ros_json_topics_refuse_bad_input(roscore: Master) -> None:
         assert p.returncode == 0, err
 
 
-def test_ros_master_pid_and_loss(roscore: Master) -> None:
-    pid = master_pid(roscore.uri)
+def test_ros_master_pid_and_loss(real_roscore: Master) -> None:
+    """Against the ``roscore`` command itself (the other tests start rosmaster and
+    rosout directly, as roscore does)."""
+    pid = master_pid(real_roscore.uri)
     assert pid > 0
-    roscore.stop()
+    real_roscore.stop()
     with pytest.raises(MasterLost, match="no ROS master"):
-        master_pid(roscore.uri, timeout_s=0.5)
-    roscore.start()
-    assert master_pid(roscore.uri) != pid
+        master_pid(real_roscore.uri, timeout_s=0.5)
+    real_roscore.start()
+    assert master_pid(real_roscore.uri) != pid
 
 
 @pytest.mark.parametrize("encoding", ["rgb8", "bgr8", "mono8", "16UC1", "32FC1"])
