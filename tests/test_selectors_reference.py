@@ -10,6 +10,7 @@ exact ties and zeros), AND / OR / mixed gates, and every kind of asked mask.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from typing import Any
@@ -61,23 +62,51 @@ DEFAULT_PAIRS = ("never", "topo", "confidence", "brute-force", "binary-tree")
 # --------------------------------------------------------------------------------------
 
 
-def _values(draw: Any, n: int, low: float, high: float, discrete: tuple[float, ...]) -> list[float]:
-    """n values: all continuous, all from the discrete set, or a mix per element."""
+@functools.cache
+def _elements(low: float, high: float, discrete: tuple[float, ...]) -> dict[str, Any]:
     continuous = st.floats(low, high, allow_nan=False, allow_infinity=False)
     from_set = st.sampled_from(discrete)
-    kind = draw(st.sampled_from(("continuous", "discrete", "mixed")))
-    element = {"continuous": continuous, "discrete": from_set}.get(kind, continuous | from_set)
-    return draw(st.lists(element, min_size=n, max_size=n))
+    return {"continuous": continuous, "discrete": from_set, "mixed": continuous | from_set}
+
+
+@functools.cache
+def _lists(element: Any, n: int) -> Any:
+    return st.lists(element, min_size=n, max_size=n)
+
+
+# Strategies are built once (above and here): built inside every draw, they cost
+# Hypothesis their validation each time, about a sixth of this file's time. The
+# examples drawn are the same.
+VALUE_KINDS = st.sampled_from(("continuous", "discrete", "mixed"))
+MASK_KINDS = st.sampled_from(("all", "none", "random"))
+EXPERT_KINDS = st.sampled_from(("one", "scalar", "per-module"))
+EXPERT = st.floats(0.3, 1.0)
+EXPERT_ELEMENT = EXPERT | st.just(1.0)
+
+
+def _values(draw: Any, n: int, low: float, high: float, discrete: tuple[float, ...]) -> list[float]:
+    """n values: all continuous, all from the discrete set, or a mix per element."""
+    return draw(_lists(_elements(low, high, discrete)[draw(VALUE_KINDS)], n))
 
 
 def _mask(draw: Any, n: int) -> list[bool]:
     """All True, all False, or a random mask."""
-    kind = draw(st.sampled_from(("all", "none", "random")))
+    kind = draw(MASK_KINDS)
     if kind == "all":
         return [True] * n
     if kind == "none":
         return [False] * n
-    return draw(st.lists(st.booleans(), min_size=n, max_size=n))
+    return draw(_lists(st.booleans(), n))
+
+
+def _expert(draw: Any, n: int) -> float | list[float]:
+    """Expert confidence: 1, one scalar in [0.3, 1], or one per module."""
+    kind = draw(EXPERT_KINDS)
+    if kind == "one":
+        return 1.0
+    if kind == "scalar":
+        return float(draw(EXPERT))
+    return list(draw(_lists(EXPERT_ELEMENT, n)))
 
 
 @st.composite
@@ -87,15 +116,7 @@ def views(draw: Any, max_n: int = MAX_N) -> SelectionView:
     cost = _values(draw, n, 0.0, 2.0, DISCRETE_COSTS)
     is_and = _mask(draw, n)
     asked = _mask(draw, n)
-    expert_kind = draw(st.sampled_from(("one", "scalar", "per-module")))
-    expert: float | list[float]
-    if expert_kind == "one":
-        expert = 1.0
-    elif expert_kind == "scalar":
-        expert = draw(st.floats(0.3, 1.0))
-    else:
-        expert = draw(st.lists(st.floats(0.3, 1.0) | st.just(1.0), min_size=n, max_size=n))
-    return SelectionView.create(confidence, cost, is_and, asked, expert)
+    return SelectionView.create(confidence, cost, is_and, asked, _expert(draw, n))
 
 
 def with_tied_costs(view: SelectionView, eps: float, tied: list[bool]) -> SelectionView:
@@ -120,7 +141,7 @@ def graph_cases(draw: Any) -> tuple[SelectionView, float]:
     view = draw(views())
     eps = draw(st.sampled_from(EPSILONS))
     if draw(st.booleans()):
-        tied = draw(st.lists(st.booleans(), min_size=len(view), max_size=len(view)))
+        tied = draw(_lists(st.booleans(), len(view)))
         view = with_tied_costs(view, eps, tied)
     return view, eps
 

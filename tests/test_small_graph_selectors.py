@@ -29,6 +29,7 @@ from test_selectors_reference import (
     DISCRETE_CONFIDENCES,
     DISCRETE_COSTS,
     EPSILONS,
+    _expert,
     _mask,
     _values,
     comparable,
@@ -75,14 +76,7 @@ def small_views(draw: Any) -> SelectionView:
     n = draw(st.integers(1, MAX_N))
     confidence = _values(draw, n, 0.0, 1.0, DISCRETE_CONFIDENCES + TINY_CONFIDENCES)
     cost = _values(draw, n, 0.0, 2.0, DISCRETE_COSTS)
-    expert_kind = draw(st.sampled_from(("one", "scalar", "per-module")))
-    expert: float | list[float]
-    if expert_kind == "one":
-        expert = 1.0
-    elif expert_kind == "scalar":
-        expert = draw(st.floats(0.3, 1.0))
-    else:
-        expert = draw(st.lists(st.floats(0.3, 1.0) | st.just(1.0), min_size=n, max_size=n))
+    expert = _expert(draw, n)
     return SelectionView.create(confidence, cost, _mask(draw, n), _mask(draw, n), expert)
 
 
