@@ -22,7 +22,7 @@ import xmlrpc.client
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import pytest
 
@@ -51,6 +51,8 @@ def _rosout() -> str | None:
 
 
 ROSOUT = _rosout()
+Via = Literal["core", "roscore"]
+DEFAULT_VIA: Via = "core" if ROSOUT else "roscore"
 
 
 @dataclass
@@ -67,7 +69,7 @@ class Master:
     uri: str
     port: int
     env: dict[str, str]
-    via: str = "core" if ROSOUT else "roscore"
+    via: Via = DEFAULT_VIA
     procs: list[subprocess.Popen[bytes]] = field(default_factory=list)
     log: Path | None = None
     children: list[subprocess.Popen[Any]] = field(default_factory=list)
@@ -162,7 +164,7 @@ class Master:
                 p.wait(5)
 
 
-def _master(tmp_path: Path) -> Master:
+def _master(tmp_path: Path, via: Via = DEFAULT_VIA) -> Master:
     """A master's settings on a free port with its own ROS_MASTER_URI and ROS_HOME (not
     started)."""
     if not HAVE_ROS:
@@ -179,7 +181,7 @@ def _master(tmp_path: Path) -> Master:
         "PYTHONUNBUFFERED": "1",
     }
     env.pop("ROS_IP", None)
-    return Master(f"http://127.0.0.1:{port}/", port, env, log=tmp_path / "roscore.log")
+    return Master(f"http://127.0.0.1:{port}/", port, env, via, log=tmp_path / "roscore.log")
 
 
 @pytest.fixture
@@ -192,28 +194,26 @@ def no_master(tmp_path: Path) -> Iterator[Master]:
         master.kill_children()
 
 
-@pytest.fixture
-def roscore(tmp_path: Path) -> Iterator[Master]:
-    """A real ROS master (rosmaster and rosout, see :class:`Master`) on a free port with
-    its own ROS_MASTER_URI and ROS_HOME."""
-    master = _master(tmp_path).start()
-    try:
-        yield master
-    finally:
-        master.kill_children()
-        master.kill()
-
-
-@pytest.fixture
-def real_roscore(tmp_path: Path) -> Iterator[Master]:
-    """:func:`roscore`, but started by the ``roscore`` command (roslaunch)."""
-    master = _master(tmp_path)
-    master.via = "roscore"
+def _running(master: Master) -> Iterator[Master]:
+    """Start ``master`` for one test; kill it and the test's nodes after."""
     try:
         yield master.start()
     finally:
         master.kill_children()
         master.kill()
+
+
+@pytest.fixture
+def roscore(tmp_path: Path) -> Iterator[Master]:
+    """A real ROS master (rosmaster and rosout, see :class:`Master`) on a free port with
+    its own ROS_MASTER_URI and ROS_HOME."""
+    yield from _running(_master(tmp_path))
+
+
+@pytest.fixture
+def real_roscore(tmp_path: Path) -> Iterator[Master]:
+    """:func:`roscore`, but started by the ``roscore`` command (roslaunch)."""
+    yield from _running(_master(tmp_path, "roscore"))
 
 
 def read_json_lines(text: str) -> list[dict[str, Any]]:

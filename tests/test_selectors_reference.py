@@ -105,8 +105,8 @@ def _expert(draw: Any, n: int) -> float | list[float]:
     if kind == "one":
         return 1.0
     if kind == "scalar":
-        return float(draw(EXPERT))
-    return list(draw(_lists(EXPERT_ELEMENT, n)))
+        return draw(EXPERT)
+    return draw(_lists(EXPERT_ELEMENT, n))
 
 
 @st.composite
